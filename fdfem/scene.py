@@ -1,0 +1,265 @@
+"""The scene: everything a run needs, as typed dataclasses loaded from TOML.
+
+A scene file has these tables (all optional but ``mesh`` for a fluid run)::
+
+    name, description, gravity
+    [mesh]              geometry builder and size, or a .msh file
+    [fluid]             density, kinematic viscosity
+    [flow]              reference velocity/length, optional Reynolds number
+    [boundaries.NAME]   boundary condition on physical group NAME
+    [time]              end time, time step, scheme
+    [numerics]          element degree, solver settings
+    [forces.NAME]       force/coefficients on a boundary or a body
+    [probes]            points where pressure/velocity are recorded
+    [analysis]          when statistics of unsteady signals start
+    [body.NAME]         one rigid body
+    [bodies]            a generated population of identical bodies (count, lattice)
+    [immersed]          fictitious-domain (HFDIB) settings
+    [contact]           DEM contact model
+    [dem]               DEM-only domain (walls of a box) when there is no mesh
+    [output]            what to write and how often
+
+``python -m fdfem.run --help-scene`` lists every key with its type, default and
+meaning.  Loading never touches dolfinx.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+from .config import ConfigError, apply_overrides, from_dict, param, read_toml, to_dict
+
+__all__ = ["Scene", "load_scene", "scene_from_dict", "ConfigError"]
+
+Expr = str | float  # a number, or an expression of x, y, z, t (see fdfem.expressions)
+
+
+@dataclass
+class MeshConfig:
+    builder: Literal["file", "channel_cylinder", "channel", "cavity", "box", "column",
+                     "channel_sphere", "rectangle"] = param(
+        "rectangle", "gmsh geometry builder, or 'file' to read mesh.file")
+    file: str = param("", "a .msh file with physical groups (builder = 'file')")
+    h: float = param(0.05, "characteristic cell size", gt=0)
+    params: dict[str, Any] = param({}, "builder-specific parameters (see fdfem.meshing)")
+
+
+@dataclass
+class FluidConfig:
+    density: float = param(1.0, "fluid density rho", gt=0)
+    viscosity: float = param(1e-3, "kinematic viscosity nu", gt=0)
+
+
+@dataclass
+class FlowConfig:
+    velocity: float = param(1.0, "reference velocity U (for Re and coefficients)", gt=0)
+    length: float = param(1.0, "reference length L (for Re and coefficients)", gt=0)
+    reynolds: Optional[float] = param(None, "if set, viscosity = U L / Re", gt=0)
+
+
+@dataclass
+class BoundaryConfig:
+    type: Literal["wall", "moving_wall", "inflow", "outflow", "slip"] = param(
+        "wall", "no-slip wall, moving wall, inflow profile, do-nothing outflow, free slip")
+    velocity: list[Expr] = param([], "velocity components: numbers or expressions of x,y,z,t")
+
+    def validate(self, where: str) -> None:
+        if self.type in ("moving_wall", "inflow") and not self.velocity:
+            raise ConfigError(f"{where}.velocity is required for a boundary of type '{self.type}'")
+
+
+@dataclass
+class TimeConfig:
+    scheme: Literal["coupled", "projection", "steady"] = param(
+        "coupled", "monolithic BDF2, incremental pressure correction, or steady Newton")
+    t_end: float = param(1.0, "end time", gt=0)
+    dt: float = param(0.01, "fluid time step", gt=0)
+    cfl_limit: float = param(
+        5.0, "refuse dt if the Courant number U dt / h_min exceeds this", gt=0)
+
+
+@dataclass
+class NumericsConfig:
+    velocity_degree: int = param(2, "velocity degree k of P_k/P_(k-1) Taylor-Hood", ge=2, le=3)
+    linear_solver: Literal["mumps", "superlu_dist", "krylov"] = param(
+        "mumps", "coupled/steady: direct LU package, or 'krylov' (GMRES, Schur preconditioner)")
+    rtol: float = param(1e-8, "relative tolerance of Krylov solves", gt=0, lt=1)
+    newton_rtol: float = param(1e-10, "steady: Newton tolerance", gt=0, lt=1)
+    newton_max_it: int = param(25, "steady: Newton iterations", ge=1)
+    supg: bool = param(False, "streamline stabilisation of the convection (projection)")
+
+
+@dataclass
+class ForceConfig:
+    boundary: str = param("", "physical group of the surface (body-fitted)")
+    body: str = param("", "name of an immersed body (fictitious domain)")
+    reference_velocity: float = param(1.0, "U in C = 2F/(rho U^2 A)", gt=0)
+    reference_length: float = param(1.0, "length for St = f L / U", gt=0)
+    reference_area: Optional[float] = param(None, "A in C = 2F/(rho U^2 A); default L (2D), L^2 (3D)", gt=0)
+    drag_direction: list[float] = param([1.0, 0.0, 0.0], "unit vector of drag", length=3)
+    lift_direction: list[float] = param([0.0, 1.0, 0.0], "unit vector of lift", length=3)
+
+    def validate(self, where: str) -> None:
+        if bool(self.boundary) == bool(self.body):
+            raise ConfigError(f"{where} needs exactly one of 'boundary' or 'body'")
+
+
+@dataclass
+class ProbesConfig:
+    pressure: list[list[float]] = param([], "points where pressure is recorded")
+    velocity: list[list[float]] = param([], "points where velocity is recorded")
+    pressure_difference: list[list[float]] = param(
+        [], "two points a, b: delta_p = p(a) - p(b) is recorded")
+
+    def validate(self, where: str) -> None:
+        if self.pressure_difference and len(self.pressure_difference) != 2:
+            raise ConfigError(f"{where}.pressure_difference needs exactly two points")
+
+
+@dataclass
+class AnalysisConfig:
+    start: float = param(0.0, "statistics of unsteady signals (max, mean, St) from this time", ge=0)
+
+
+@dataclass
+class BodyConfig:
+    shape: Literal["disk", "sphere", "cylinder", "box", "ellipsoid", "impeller", "polygon",
+                   "mesh"] = param("disk", "analytic shape, polygon (2D) or surface mesh file")
+    file: str = param("", "surface mesh (STL/OBJ/PLY, watertight) for shape = 'mesh'")
+    radius: float = param(0.5, "disk/sphere/cylinder radius", gt=0)
+    size: list[float] = param([], "box edge lengths / ellipsoid semi-axes / cylinder [r, length]")
+    params: dict[str, Any] = param({}, "shape-specific parameters (impeller blades, polygon vertices)")
+    density: float = param(1.0, "body density", gt=0)
+    position: list[float] = param([0.0, 0.0, 0.0], "initial centre of mass")
+    orientation: list[float] = param([], "initial angle (2D) or quaternion [w, x, y, z] (3D)")
+    velocity: list[float] = param([0.0, 0.0, 0.0], "initial linear velocity")
+    angular_velocity: list[float] = param([0.0, 0.0, 0.0], "initial angular velocity")
+    motion: Literal["fixed", "free", "axis", "prescribed"] = param(
+        "fixed", "fixed, free (6/3 DOF), rotation about a fixed axis, prescribed")
+    axis: list[float] = param([0.0, 0.0, 1.0], "rotation axis for motion = 'axis'", length=3)
+    prescribed_velocity: list[Expr] = param([], "motion = 'prescribed': velocity of t")
+    prescribed_angular_velocity: list[Expr] = param([], "motion = 'prescribed': angular velocity of t")
+
+
+@dataclass
+class BodiesConfig:
+    """A population of identical bodies on a lattice (DEM scenes)."""
+    count: int = param(0, "number of generated bodies", ge=0)
+    shape: Literal["disk", "sphere"] = param("sphere", "shape of every body")
+    radius: float = param(5e-4, "radius", gt=0)
+    density: float = param(2500.0, "density", gt=0)
+    lattice_spacing: float = param(1.2e-3, "distance of lattice sites", gt=0)
+    lattice_origin: list[float] = param([], "first site; default: spacing/2 off the walls")
+    velocity_jitter: float = param(0.0, "each velocity component uniform in +-this", ge=0)
+    seed: int = param(1, "random seed of the jitter")
+    motion: Literal["free", "fixed"] = param("free", "motion of every generated body")
+
+
+@dataclass
+class ImmersedConfig:
+    colour_function: Literal["vertex", "subcell"] = param(
+        "subcell", "lambda per cell: eq. (10) vertex fraction, or sub-cell sampling")
+    subcell_points: int = param(4, "subcell: sample points per cell edge", ge=2, le=16)
+    reconstruction_order: int = param(2, "order of the interface velocity polynomial (eqs 3-5)", ge=0, le=2)
+    penalty: float = param(1.0, "forcing strength factor of the semi-implicit term", gt=0)
+    signed_distance_cells: int = param(64, "cells per axis of each body's signed-distance grid", ge=8)
+
+
+@dataclass
+class ContactConfig:
+    model: Literal["linear", "hertz"] = param("linear", "spring-dashpot law")
+    stiffness: float = param(1e3, "normal spring k_n [N/m] (linear)", gt=0)
+    young_modulus: Optional[float] = param(None, "E for the Hertz law", gt=0)
+    poisson_ratio: float = param(0.3, "Poisson ratio for Hertz", ge=0, lt=0.5)
+    restitution: Optional[float] = param(None, "sets c_n from e (benchmarks.json relation)", gt=0, le=1)
+    damping: Optional[float] = param(None, "constant normal damping c_n [N s/m]", ge=0)
+    tangential_stiffness_ratio: float = param(2.0 / 7.0, "k_t / k_n", ge=0)
+    tangential_damping: float = param(0.0, "c_t [N s/m]", ge=0)
+    friction: float = param(0.3, "Coulomb friction coefficient mu", ge=0)
+    walls: list[str] = param([], "wall boundaries bodies collide with; default: every wall")
+    substeps_per_contact: int = param(20, "DEM step <= contact_duration / this", ge=5)
+    enabled: bool = param(True, "search contacts at all")
+
+
+@dataclass
+class DemConfig:
+    box: list[list[float]] = param([], "DEM-only: walls of the box [[x0,y0,z0],[x1,y1,z1]]")
+    dt: Optional[float] = param(None, "DEM step; default from the contact duration", gt=0)
+
+
+@dataclass
+class OutputConfig:
+    fields_every: int = param(0, "write fields (XDMF) every N steps; 0: only at the end", ge=0)
+    series_every: int = param(1, "record time series every N steps", ge=1)
+    fields: bool = param(True, "write XDMF fields")
+    plots: bool = param(True, "write PNG plots at the end")
+
+
+@dataclass
+class Scene:
+    name: str = param("scene", "name used in reports")
+    description: str = param("", "what the scene shows")
+    gravity: list[float] = param([0.0, 0.0, 0.0], "gravitational acceleration g")
+    mesh: Optional[MeshConfig] = param(None, "fluid mesh; none for a DEM-only scene")
+    fluid: FluidConfig = param(default_factory=FluidConfig)
+    flow: FlowConfig = param(default_factory=FlowConfig)
+    boundaries: dict[str, BoundaryConfig] = param({}, "boundary conditions by physical group")
+    time: TimeConfig = param(default_factory=TimeConfig)
+    numerics: NumericsConfig = param(default_factory=NumericsConfig)
+    forces: dict[str, ForceConfig] = param({}, "forces and coefficients to record")
+    probes: ProbesConfig = param(default_factory=ProbesConfig)
+    analysis: AnalysisConfig = param(default_factory=AnalysisConfig)
+    body: dict[str, BodyConfig] = param({}, "individual rigid bodies")
+    bodies: BodiesConfig = param(default_factory=BodiesConfig)
+    immersed: ImmersedConfig = param(default_factory=ImmersedConfig)
+    contact: ContactConfig = param(default_factory=ContactConfig)
+    dem: DemConfig = param(default_factory=DemConfig)
+    output: OutputConfig = param(default_factory=OutputConfig)
+    source: str = param("", "where the scene came from (set by the loader)")
+
+    def validate(self, where: str) -> None:
+        if self.flow.reynolds is not None:
+            self.fluid.viscosity = self.flow.velocity * self.flow.length / self.flow.reynolds
+        if self.mesh is None and self.boundaries:
+            raise ConfigError("boundaries are given but there is no [mesh]")
+        if self.mesh is not None and self.mesh.builder == "file" and not self.mesh.file:
+            raise ConfigError("mesh.builder = 'file' needs mesh.file")
+        if self.mesh is None and not (self.body or self.bodies.count):
+            raise ConfigError("the scene has neither a [mesh] nor bodies: nothing to simulate")
+        if self.time.scheme != "steady":
+            steps = self.time.t_end / self.time.dt
+            if steps > 5e7:
+                raise ConfigError(f"time.t_end / time.dt = {steps:.3g} steps is absurd")
+
+    @property
+    def has_fluid(self) -> bool:
+        return self.mesh is not None
+
+    @property
+    def num_steps(self) -> int:
+        return max(1, int(math.ceil(self.time.t_end / self.time.dt - 1e-9)))
+
+    def as_dict(self) -> dict:
+        return to_dict(self)
+
+
+def scene_from_dict(data: dict, overrides: list[str] | None = None, source: str = "") -> Scene:
+    """A validated Scene from plain data plus ``--set`` overrides."""
+    data = apply_overrides(dict(data), overrides or [])
+    if source:
+        data.setdefault("source", source)
+    scene = from_dict(Scene, data, "scene")
+    if scene.mesh is not None and scene.mesh.builder == "file":
+        p = Path(scene.mesh.file)
+        if not p.is_absolute() and source:
+            cand = Path(source).parent / p
+            if cand.exists():
+                scene.mesh.file = str(cand)
+    return scene
+
+
+def load_scene(path: str | Path, overrides: list[str] | None = None) -> Scene:
+    """Load and validate a scene file; raises ConfigError with a one-line message."""
+    return scene_from_dict(read_toml(path), overrides, source=str(path))
