@@ -24,6 +24,7 @@ meaning.  Loading never touches dolfinx.
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -247,7 +248,7 @@ class Scene:
 
 def scene_from_dict(data: dict, overrides: list[str] | None = None, source: str = "") -> Scene:
     """A validated Scene from plain data plus ``--set`` overrides."""
-    data = apply_overrides(dict(data), overrides or [])
+    data = apply_overrides(copy.deepcopy(data), overrides or [])
     if source:
         data.setdefault("source", source)
     scene = from_dict(Scene, data, "scene")

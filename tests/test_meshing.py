@@ -54,14 +54,8 @@ def test_missing_group_names_the_existing_ones():
         md.tag("inlet")
 
 
-@pytest.fixture
-def shared_tmp(tmp_path_factory):
-    """One folder for all ranks (rank 0 makes it)."""
-    path = tmp_path_factory.mktemp("msh") if MPI.COMM_WORLD.rank == 0 else None
-    return MPI.COMM_WORLD.bcast(path, root=0)
-
-
-def test_bad_msh_files(shared_tmp):
+def test_bad_msh_files(shared_tmp_path):
+    shared_tmp = shared_tmp_path
     empty, truncated = shared_tmp / "empty.msh", shared_tmp / "truncated.msh"
     if MPI.COMM_WORLD.rank == 0:
         empty.write_text("")
