@@ -222,3 +222,41 @@ class XDMFWriter:
 
     def close(self) -> None:
         self.file.close()
+
+
+# --- entity relations (fluid solver, diagnostics) ------------------------------------
+def facet_cells(mesh, facets) -> np.ndarray:
+    """Local cells (owned and ghost) adjacent to the given local facets."""
+    tdim = mesh.topology.dim
+    mesh.topology.create_connectivity(tdim - 1, tdim)
+    conn = mesh.topology.connectivity(tdim - 1, tdim)
+    facets = np.asarray(facets, dtype=np.int32)
+    if len(facets) == 0:
+        return np.zeros(0, dtype=np.int32)
+    return np.unique(np.concatenate([conn.links(f) for f in facets])).astype(np.int32)
+
+
+def vertex_patch_cells(mesh, facets) -> np.ndarray:
+    """Local cells that share a vertex with one of the given facets (the support of a
+    Lagrange function whose dofs on those facets are nonzero)."""
+    tdim = mesh.topology.dim
+    mesh.topology.create_connectivity(tdim - 1, 0)
+    mesh.topology.create_connectivity(0, tdim)
+    f2v = mesh.topology.connectivity(tdim - 1, 0)
+    v2c = mesh.topology.connectivity(0, tdim)
+    facets = np.asarray(facets, dtype=np.int32)
+    if len(facets) == 0:
+        return np.zeros(0, dtype=np.int32)
+    verts = np.unique(np.concatenate([f2v.links(f) for f in facets]))
+    return np.unique(np.concatenate([v2c.links(v) for v in verts])).astype(np.int32)
+
+
+def cell_meshtags(mesh, cells, value: int = 1):
+    """Cell tags ``value`` on the given local cells (sorted, unique)."""
+    cells = np.unique(np.asarray(cells, dtype=np.int32))
+    return dmesh.meshtags(mesh, mesh.topology.dim, cells, np.full(len(cells), value, np.int32))
+
+
+def dof_coordinates(space) -> np.ndarray:
+    """Coordinates (n_local_with_ghosts, 3) of the dofs (blocks) of a Lagrange space."""
+    return space.tabulate_dof_coordinates()
