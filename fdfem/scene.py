@@ -90,6 +90,8 @@ class NumericsConfig:
     newton_rtol: float = param(1e-10, "steady: Newton tolerance", gt=0, lt=1)
     newton_max_it: int = param(25, "steady: Newton iterations", ge=1)
     supg: bool = param(False, "streamline stabilisation of the convection (projection)")
+    projection: Literal["standard", "rotational"] = param(
+        "standard", "projection: pressure update p = p^n + phi, or rotational (- nu div u~)")
 
 
 @dataclass
@@ -122,6 +124,9 @@ class ProbesConfig:
 @dataclass
 class AnalysisConfig:
     start: float = param(0.0, "statistics of unsteady signals (max, mean, St) from this time", ge=0)
+    reference_profiles: Literal["", "ghia_re100"] = param(
+        "", "compare centre-line velocity profiles of a square cavity [0, L]^2 with lid speed U "
+        "(flow.length, flow.velocity) with a reference: ghia_max_deviation_u/_v")
 
 
 @dataclass
@@ -181,6 +186,8 @@ class ContactConfig:
     friction: float = param(0.3, "Coulomb friction coefficient mu", ge=0)
     walls: list[str] = param([], "wall boundaries bodies collide with; default: every wall")
     substeps_per_contact: int = param(20, "DEM step <= contact_duration / this", ge=5)
+    reference_velocity: float = param(
+        1.0, "Hertz: impact speed [m/s] that sets the contact duration (DEM step)", gt=0)
     enabled: bool = param(True, "search contacts at all")
 
 
