@@ -16,6 +16,7 @@ driver: it imports neither dolfinx nor MPI.
 from __future__ import annotations
 
 import argparse
+import builtins
 import itertools
 import json
 import math
@@ -196,7 +197,7 @@ def expand_cases(params: Mapping[str, Sequence[Any]], zip: bool = False) -> list
                   for i in range(n)]
     else:
         combos = list(itertools.product(*(params[k] for k in keys)))
-    cases = [dict(zip_(keys, combo)) for combo in combos]
+    cases = [dict(builtins.zip(keys, combo))  # ``zip`` is the flag here for combo in combos]
     seen: dict[str, int] = {}
     for i, case in enumerate(cases):
         text = toml_value(case)
@@ -204,9 +205,6 @@ def expand_cases(params: Mapping[str, Sequence[Any]], zip: bool = False) -> list
             raise ConfigError(f"case {i} repeats case {seen[text]} ({_describe(case)})")
         seen[text] = i
     return cases
-
-
-zip_ = zip  # the builtin, shadowed by the ``zip`` flag of the functions here
 
 
 def _describe(params: Mapping[str, Any]) -> str:
@@ -240,7 +238,7 @@ def plan_cases(scene_path: str | Path, params: Mapping[str, Sequence[Any]],
     read_toml(scene_path)                          # a missing file: one clear message
     combos = expand_cases(params, zip)
     cases, scenes = [], []
-    for i, (name, combo) in enumerate(zip_(_case_names(combos), combos)):
+    for i, (name, combo) in enumerate(builtins.zip(_case_names(combos), combos)):
         overrides = tuple(f"{k}={toml_value(v)}" for k, v in combo.items())
         try:
             scene = load_scene(scene_path, list(overrides))
@@ -387,7 +385,7 @@ def _finished_cases(out: Path, cases: list[Case], scenes: list[Scene]) -> dict[i
     """Summaries of the cases already run in ``out``; a folder holding a run of a
     different scene is a ConfigError (rerun with overwrite, or use another folder)."""
     done = {}
-    for case, scene in zip_(cases, scenes):
+    for case, scene in zip(cases, scenes):
         summary = _read_summary(out / case.name)
         if summary is None:
             continue

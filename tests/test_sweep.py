@@ -1,8 +1,10 @@
 """Parameter sweeps: value splitting, case expansion, resume, the table, failures, plots,
-the command line, and real runs (DEM-only or a coarse steady cavity) through it."""
+the command line, and real runs through it (a DEM free fall and a coarse steady cavity,
+each skipped only while its module is missing)."""
 import csv
 import importlib.util
 import json
+import math
 import os
 import subprocess
 import sys
@@ -392,21 +394,18 @@ def _check_csv_against_summaries(out, expected_cases):
 
 
 DEM_SCENE = """\
-name = "tiny-dem"
+name = "free-fall"
 gravity = [0.0, 0.0, -9.81]
-[bodies]
-count = 2
+[body.ball]
 shape = "sphere"
-radius = 5e-4
+radius = 1e-3
 density = 2500.0
-lattice_spacing = 1.2e-3
+position = [5e-3, 5e-3, 0.05]
+motion = "free"
 [dem]
-box = [[0.0, 0.0, 0.0], [2.4e-3, 1.2e-3, 3e-3]]
-[contact]
-stiffness = 1e3
-restitution = 0.5
+box = [[0.0, 0.0, 0.0], [1e-2, 1e-2, 0.1]]
 [time]
-t_end = 0.01
+t_end = 0.05
 dt = 1e-3
 [output]
 plots = false
@@ -415,10 +414,20 @@ plots = false
 
 @pytest.mark.skipif(not _has("fdfem.dem", "run_dem_scene"), reason="fdfem.dem.run_dem_scene not there yet")
 def test_real_dem_sweep_through_the_command_line(tmp_path):
+    """A sphere falling freely for 0.05 s under two gravity vectors (list values through
+    the command line): height and kinetic energy are the exact free-fall values."""
     (tmp_path / "dem.toml").write_text(DEM_SCENE)
-    result = _run_cli(["dem.toml", "--set", "contact.restitution=0.5,0.9", "--out", "sw"], tmp_path)
+    result = _run_cli(["dem.toml", "--set", "gravity=[0,0,-9.81],[0.0, 0.0, -4.905]", "--out", "sw"],
+                      tmp_path)
     assert result.returncode == 0, result.stderr
-    _check_csv_against_summaries(tmp_path / "sw", 2)
+    rows = _check_csv_against_summaries(tmp_path / "sw", 2)
+    assert [r["case"] for r in rows] == ["case-000-gravity=0_0_-9.81", "case-001-gravity=0_0_-4.905"]
+    mass = 2500.0 * 4.0 / 3.0 * math.pi * 1e-3 ** 3
+    for row, g in zip(rows, (9.81, 4.905)):
+        assert json.loads(row["gravity"])[2] == -g
+        t = 0.05
+        assert 0.05 - float(row["mean_z"]) == pytest.approx(0.5 * g * t ** 2, rel=1e-9)
+        assert float(row["kinetic_energy"]) == pytest.approx(0.5 * mass * (g * t) ** 2, rel=1e-9)
 
 
 @pytest.mark.skipif(not (_has("fdfem.fluid", "make_fluid_solver")
