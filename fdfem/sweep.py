@@ -197,7 +197,7 @@ def expand_cases(params: Mapping[str, Sequence[Any]], zip: bool = False) -> list
                   for i in range(n)]
     else:
         combos = list(itertools.product(*(params[k] for k in keys)))
-    cases = [dict(builtins.zip(keys, combo))  # ``zip`` is the flag here for combo in combos]
+    cases = [dict(builtins.zip(keys, combo)) for combo in combos]  # ``zip`` is the flag here
     seen: dict[str, int] = {}
     for i, case in enumerate(cases):
         text = toml_value(case)
