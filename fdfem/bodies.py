@@ -105,15 +105,15 @@ def _qmul_body(q, k, angle):
 
 
 @numba.njit(cache=True)
-def _qmul_world(q, ax, ay, az, angle):
-    """q <- exp(angle/2 a) q: rotate the body by ``angle`` about the world axis a (unit)."""
+def _qmul_world(q, b, ax, ay, az, angle):
+    """q[b] <- exp(angle/2 a) q[b]: rotate body b by ``angle`` about the world axis a (unit)."""
     c, s = math.cos(0.5 * angle), math.sin(0.5 * angle)
     pw, px, py, pz = c, s * ax, s * ay, s * az
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    q[0] = pw * w - px * x - py * y - pz * z
-    q[1] = pw * x + px * w + py * z - pz * y
-    q[2] = pw * y - px * z + py * w + pz * x
-    q[3] = pw * z + px * y - py * x + pz * w
+    w, x, y, z = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
+    q[b, 0] = pw * w - px * x - py * y - pz * z
+    q[b, 1] = pw * x + px * w + py * z - pz * y
+    q[b, 2] = pw * y - px * z + py * w + pz * x
+    q[b, 3] = pw * z + px * y - py * x + pz * w
 
 
 @numba.njit(cache=True)
@@ -185,18 +185,24 @@ def drift(pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, 
             for a in range(3):
                 pos[b, a] += h * vel[b, a]
         if mo == 1:
-            if dim == 3:
+            if dim == 3 and principal[b, 0] == principal[b, 1] == principal[b, 2]:
+                # isotropic (spheres): w = L/I is constant, the exact rotation is one turn
+                ln = math.sqrt(angmom[b, 0] ** 2 + angmom[b, 1] ** 2 + angmom[b, 2] ** 2)
+                if ln > 0.0:
+                    _qmul_world(quat, b, angmom[b, 0] / ln, angmom[b, 1] / ln, angmom[b, 2] / ln,
+                                h * ln / principal[b, 0])
+            elif dim == 3:
                 _rotate_to_body(quat[b], angmom[b], lb)
                 _free_rotor(quat[b], lb, principal[b], h)
             else:
-                _qmul_world(quat[b], 0.0, 0.0, 1.0, h * angmom[b, 2] / principal[b, 2])
+                _qmul_world(quat, b, 0.0, 0.0, 1.0, h * angmom[b, 2] / principal[b, 2])
         elif mo == 2:
             la = angmom[b, 0] * axis[b, 0] + angmom[b, 1] * axis[b, 1] + angmom[b, 2] * axis[b, 2]
-            _qmul_world(quat[b], axis[b, 0], axis[b, 1], axis[b, 2], h * la / axis_inertia[b])
+            _qmul_world(quat, b, axis[b, 0], axis[b, 1], axis[b, 2], h * la / axis_inertia[b])
         else:
             wn = math.sqrt(omega[b, 0] ** 2 + omega[b, 1] ** 2 + omega[b, 2] ** 2)
             if wn > 0.0:
-                _qmul_world(quat[b], omega[b, 0] / wn, omega[b, 1] / wn, omega[b, 2] / wn, h * wn)
+                _qmul_world(quat, b, omega[b, 0] / wn, omega[b, 1] / wn, omega[b, 2] / wn, h * wn)
 
 
 @numba.njit(cache=True)
@@ -210,7 +216,10 @@ def update_omega(quat, angmom, omega, principal, motion, axis, axis_inertia, dim
         if mo == 0:
             omega[b, 0] = omega[b, 1] = omega[b, 2] = 0.0
         elif mo == 1:
-            if dim == 3:
+            if dim == 3 and principal[b, 0] == principal[b, 1] == principal[b, 2]:
+                for a in range(3):
+                    omega[b, a] = angmom[b, a] / principal[b, 0]
+            elif dim == 3:
                 _rotate_to_body(quat[b], angmom[b], lb)
                 for a in range(3):
                     wb[a] = lb[a] / principal[b, a]

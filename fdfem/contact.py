@@ -145,14 +145,14 @@ class ContactModel:
 
 # --- the law (numba) ---------------------------------------------------------------
 @numba.njit(cache=True)
-def _contact_law(delta, n0, n1, n2, vr0, vr1, vr2, m_eff, r_eff, h, par, dt):
+def _contact_law(delta, n0, n1, n2, vr0, vr1, vr2, m_eff, r_eff, hist, row, par, dt):
     """Force (on body A, normal n from B to A) of one contact, eqs. (8)-(9); updates the
-    history row h = [delta_{k-1}, delta_{k-2}, xi0, xi1, xi2].  vr = v_A - v_B at the
+    history hist[row] = [delta_{k-1}, delta_{k-2}, xi0, xi1, xi2].  vr = v_A - v_B at the
     contact point.  Returns (f0, f1, f2, F_n)."""
     dc = delta if delta > 0.0 else 0.0
-    rate = (3.0 * dc - 4.0 * h[0] + h[1]) / (2.0 * dt)  # d(delta)/dt, see module doc
-    h[1] = h[0]
-    h[0] = dc
+    rate = (3.0 * dc - 4.0 * hist[row, 0] + hist[row, 1]) / (2.0 * dt)  # d(delta)/dt, module doc
+    hist[row, 1] = hist[row, 0]
+    hist[row, 0] = dc
     if par[0] == 0.0:
         kn = par[1]
         cn = par[2] if par[2] >= 0.0 else 2.0 * par[3] * math.sqrt(kn * m_eff)
@@ -166,12 +166,12 @@ def _contact_law(delta, n0, n1, n2, vr0, vr1, vr2, m_eff, r_eff, h, par, dt):
         kt = 8.0 * par[8] * a
     ct = par[5]
     if dc <= 0.0:
-        h[2] = h[3] = h[4] = 0.0
+        hist[row, 2] = hist[row, 3] = hist[row, 4] = 0.0
         return fn * n0, fn * n1, fn * n2, fn
     vn = vr0 * n0 + vr1 * n1 + vr2 * n2
     t0, t1, t2 = vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2
     # history into the current tangent plane, length kept
-    x0, x1, x2 = h[2], h[3], h[4]
+    x0, x1, x2 = hist[row, 2], hist[row, 3], hist[row, 4]
     old = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
     xn = x0 * n0 + x1 * n1 + x2 * n2
     x0, x1, x2 = x0 - xn * n0, x1 - xn * n1, x2 - xn * n2
@@ -190,7 +190,7 @@ def _contact_law(delta, n0, n1, n2, vr0, vr1, vr2, m_eff, r_eff, h, par, dt):
         f0, f1, f2 = f0 * s, f1 * s, f2 * s
         if kt > 0.0:
             x0, x1, x2 = -(f0 + ct * t0) / kt, -(f1 + ct * t1) / kt, -(f2 + ct * t2) / kt
-    h[2], h[3], h[4] = x0, x1, x2
+    hist[row, 2], hist[row, 3], hist[row, 4] = x0, x1, x2
     return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, fn
 
 
@@ -327,13 +327,12 @@ def pair_forces(pair_i, pair_j, hist, npairs, pos, vel, omega, radius, inv_mass,
         j = pair_j[p]
         if not (is_round[i] and is_round[j]):
             continue
-        h = hist[p]
         d0 = pos[j, 0] - pos[i, 0]
         d1 = pos[j, 1] - pos[i, 1]
         d2 = pos[j, 2] - pos[i, 2]
         rs = radius[i] + radius[j]
         dist2 = d0 * d0 + d1 * d1 + d2 * d2
-        if dist2 >= rs * rs and h[0] == 0.0 and h[1] == 0.0:
+        if dist2 >= rs * rs and hist[p, 0] == 0.0 and hist[p, 1] == 0.0:
             continue
         im = inv_mass[i] + inv_mass[j]
         if im == 0.0:
@@ -346,13 +345,14 @@ def pair_forces(pair_i, pair_j, hist, npairs, pos, vel, omega, radius, inv_mass,
         aj = radius[j] - 0.5 * dc
         ri0, ri1, ri2 = ai * n0, ai * n1, ai * n2
         rj0, rj1, rj2 = -aj * n0, -aj * n1, -aj * n2
-        wi = omega[i]
-        wj = omega[j]
-        vr0 = vel[j, 0] + wj[1] * rj2 - wj[2] * rj1 - (vel[i, 0] + wi[1] * ri2 - wi[2] * ri1)
-        vr1 = vel[j, 1] + wj[2] * rj0 - wj[0] * rj2 - (vel[i, 1] + wi[2] * ri0 - wi[0] * ri2)
-        vr2 = vel[j, 2] + wj[0] * rj1 - wj[1] * rj0 - (vel[i, 2] + wi[0] * ri1 - wi[1] * ri0)
+        wi0, wi1, wi2 = omega[i, 0], omega[i, 1], omega[i, 2]
+        wj0, wj1, wj2 = omega[j, 0], omega[j, 1], omega[j, 2]
+        vr0 = vel[j, 0] + wj1 * rj2 - wj2 * rj1 - (vel[i, 0] + wi1 * ri2 - wi2 * ri1)
+        vr1 = vel[j, 1] + wj2 * rj0 - wj0 * rj2 - (vel[i, 1] + wi2 * ri0 - wi0 * ri2)
+        vr2 = vel[j, 2] + wj0 * rj1 - wj1 * rj0 - (vel[i, 2] + wi0 * ri1 - wi1 * ri0)
         r_eff = radius[i] * radius[j] / rs
-        f0, f1, f2, fn = _contact_law(delta, n0, n1, n2, vr0, vr1, vr2, 1.0 / im, r_eff, h, par, dt)
+        f0, f1, f2, fn = _contact_law(delta, n0, n1, n2, vr0, vr1, vr2, 1.0 / im, r_eff, hist, p,
+                                      par, dt)
         _apply(j, f0, f1, f2, rj0, rj1, rj2, force, torque)
         _apply(i, -f0, -f1, -f2, ri0, ri1, ri2, force, torque)
         if delta > 0.0:
@@ -362,44 +362,51 @@ def pair_forces(pair_i, pair_j, hist, npairs, pos, vel, omega, radius, inv_mass,
 
 @numba.njit(cache=True)
 def near_planes(pos, radius, wall_p, wall_n, skin, near):
-    """near[b, w]: body b's surface is within ``skin`` of plane w (approximate wall
-    distance kept between rebuilds, as the paper's Verlet-list idea)."""
+    """List of (body, plane) with the body's surface within ``skin`` of the plane (the
+    approximate wall distance kept between rebuilds, as the paper's Verlet-list idea):
+    near[k] = b * n_walls + w; returns the count."""
+    nw = wall_p.shape[0]
+    count = 0
     for b in range(pos.shape[0]):
-        for w in range(wall_p.shape[0]):
+        for w in range(nw):
             d = ((pos[b, 0] - wall_p[w, 0]) * wall_n[w, 0] + (pos[b, 1] - wall_p[w, 1]) * wall_n[w, 1]
                  + (pos[b, 2] - wall_p[w, 2]) * wall_n[w, 2])
-            near[b, w] = d - radius[b] < skin
+            if d - radius[b] < skin:
+                near[count] = b * nw + w
+                count += 1
+    return count
 
 
 @numba.njit(cache=True)
-def plane_wall_forces(wall_p, wall_n, near, whist, pos, vel, omega, radius, mass, inv_mass,
-                      is_round, force, torque, par, dt):
-    """Sphere/disk - plane contacts for bodies flagged ``near``; returns the count."""
+def plane_wall_forces(wall_p, wall_n, near, n_near, whist, pos, vel, omega, radius, mass,
+                      inv_mass, is_round, force, torque, par, dt):
+    """Sphere/disk - plane contacts of the near list; whist[b * n_walls + w] is the
+    history of body b on wall w.  Returns the number of touching contacts."""
     touching = 0
-    for b in range(pos.shape[0]):
+    nw = wall_p.shape[0]
+    for k in range(n_near):
+        row = near[k]
+        b = row // nw
+        w = row - b * nw
         if not is_round[b] or inv_mass[b] == 0.0:
             continue
-        for w in range(wall_p.shape[0]):
-            h = whist[b, w]
-            if not near[b, w] and h[0] == 0.0 and h[1] == 0.0:
-                continue
-            n0, n1, n2 = wall_n[w, 0], wall_n[w, 1], wall_n[w, 2]
-            d = (pos[b, 0] - wall_p[w, 0]) * n0 + (pos[b, 1] - wall_p[w, 1]) * n1 + (pos[b, 2] - wall_p[w, 2]) * n2
-            delta = radius[b] - d
-            if delta <= 0.0 and h[0] == 0.0 and h[1] == 0.0:
-                continue
-            dc = delta if delta > 0.0 else 0.0
-            arm = radius[b] - 0.5 * dc
-            r0, r1, r2 = -arm * n0, -arm * n1, -arm * n2
-            wb = omega[b]
-            vr0 = vel[b, 0] + wb[1] * r2 - wb[2] * r1
-            vr1 = vel[b, 1] + wb[2] * r0 - wb[0] * r2
-            vr2 = vel[b, 2] + wb[0] * r1 - wb[1] * r0
-            f0, f1, f2, fn = _contact_law(delta, n0, n1, n2, vr0, vr1, vr2, mass[b], radius[b],
-                                          h, par, dt)
-            _apply(b, f0, f1, f2, r0, r1, r2, force, torque)
-            if delta > 0.0:
-                touching += 1
+        n0, n1, n2 = wall_n[w, 0], wall_n[w, 1], wall_n[w, 2]
+        d = (pos[b, 0] - wall_p[w, 0]) * n0 + (pos[b, 1] - wall_p[w, 1]) * n1 + (pos[b, 2] - wall_p[w, 2]) * n2
+        delta = radius[b] - d
+        if delta <= 0.0 and whist[row, 0] == 0.0 and whist[row, 1] == 0.0:
+            continue
+        dc = delta if delta > 0.0 else 0.0
+        arm = radius[b] - 0.5 * dc
+        r0, r1, r2 = -arm * n0, -arm * n1, -arm * n2
+        w0, w1, w2 = omega[b, 0], omega[b, 1], omega[b, 2]
+        vr0 = vel[b, 0] + w1 * r2 - w2 * r1
+        vr1 = vel[b, 1] + w2 * r0 - w0 * r2
+        vr2 = vel[b, 2] + w0 * r1 - w1 * r0
+        f0, f1, f2, fn = _contact_law(delta, n0, n1, n2, vr0, vr1, vr2, mass[b], radius[b],
+                                      whist, row, par, dt)
+        _apply(b, f0, f1, f2, r0, r1, r2, force, torque)
+        if delta > 0.0:
+            touching += 1
     return touching
 
 
@@ -417,20 +424,18 @@ def point_forces(a_idx, b_idx, delta, normal, point, hist, pos, vel, omega, radi
             continue
         n0, n1, n2 = normal[k, 0], normal[k, 1], normal[k, 2]
         ra0, ra1, ra2 = point[k, 0] - pos[a, 0], point[k, 1] - pos[a, 1], point[k, 2] - pos[a, 2]
-        wa = omega[a]
-        vr0 = vel[a, 0] + wa[1] * ra2 - wa[2] * ra1
-        vr1 = vel[a, 1] + wa[2] * ra0 - wa[0] * ra2
-        vr2 = vel[a, 2] + wa[0] * ra1 - wa[1] * ra0
+        vr0 = vel[a, 0] + omega[a, 1] * ra2 - omega[a, 2] * ra1
+        vr1 = vel[a, 1] + omega[a, 2] * ra0 - omega[a, 0] * ra2
+        vr2 = vel[a, 2] + omega[a, 0] * ra1 - omega[a, 1] * ra0
         r_eff = radius[a]
         if b >= 0:
             rb0, rb1, rb2 = point[k, 0] - pos[b, 0], point[k, 1] - pos[b, 1], point[k, 2] - pos[b, 2]
-            wb = omega[b]
-            vr0 -= vel[b, 0] + wb[1] * rb2 - wb[2] * rb1
-            vr1 -= vel[b, 1] + wb[2] * rb0 - wb[0] * rb2
-            vr2 -= vel[b, 2] + wb[0] * rb1 - wb[1] * rb0
+            vr0 -= vel[b, 0] + omega[b, 1] * rb2 - omega[b, 2] * rb1
+            vr1 -= vel[b, 1] + omega[b, 2] * rb0 - omega[b, 0] * rb2
+            vr2 -= vel[b, 2] + omega[b, 0] * rb1 - omega[b, 1] * rb0
             r_eff = radius[a] * radius[b] / (radius[a] + radius[b])
         f0, f1, f2, fn = _contact_law(delta[k], n0, n1, n2, vr0, vr1, vr2, 1.0 / im, r_eff,
-                                      hist[k], par, dt)
+                                      hist, k, par, dt)
         _apply(a, f0, f1, f2, ra0, ra1, ra2, force, torque)
         if b >= 0:
             _apply(b, -f0, -f1, -f2, rb0, rb1, rb2, force, torque)

@@ -28,7 +28,8 @@ import numpy as np
 from .bodies import FREE, PRESCRIBED, BodySpec, RigidBodies, drift, kick, update_omega
 from .config import ConfigError
 from .contact import (HIST, ContactModel, PlaneWall, box_walls, build_pairs, merge_history,
-                      near_planes, pair_forces, plane_wall_forces, point_forces)
+                      near_planes, pair_forces, plane_wall_forces, point_forces,
+                      shape_normals)
 from .log import get_logger
 from .massprops import disk_mass_properties, sphere_mass_properties
 
@@ -44,6 +45,7 @@ log = get_logger("fdfem.dem")
 @numba.njit(cache=True)
 def _rebuild(pos, radius, select, skin, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h,
              wall_p, wall_n, near, ref_pos):
+    # npairs = [pairs in the Verlet list, (body, plane) entries in the near list]
     """New Verlet list with carried-over history; returns the new pair count, or -count
     if the arrays are too small (nothing changed then)."""
     m = build_pairs(pos, radius, select, skin, tmp_i, tmp_j)
@@ -54,7 +56,7 @@ def _rebuild(pos, radius, select, skin, pair_i, pair_j, hist, npairs, tmp_i, tmp
     pair_j[:m] = tmp_j[:m]
     hist[:m] = tmp_h[:m]
     npairs[0] = m
-    near_planes(pos, radius, wall_p, wall_n, skin, near)
+    npairs[1] = near_planes(pos, radius, wall_p, wall_n, skin, near)
     ref_pos[:] = pos
     return m
 
@@ -78,8 +80,8 @@ def _contact_forces(pos, vel, omega, radius, mass, inv_mass, is_round, cforce, c
     ctorque[:] = 0.0
     c = pair_forces(pair_i, pair_j, hist, npairs[0], pos, vel, omega, radius, inv_mass,
                     is_round, cforce, ctorque, par, dt)
-    c += plane_wall_forces(wall_p, wall_n, near, whist, pos, vel, omega, radius, mass,
-                           inv_mass, is_round, cforce, ctorque, par, dt)
+    c += plane_wall_forces(wall_p, wall_n, near, npairs[1], whist, pos, vel, omega, radius,
+                           mass, inv_mass, is_round, cforce, ctorque, par, dt)
     return c
 
 
@@ -174,13 +176,13 @@ class DemSystem:
         self.pair_j = np.zeros(cap, np.int64)
         self.hist = np.zeros((cap, HIST))
         self._tmp = (np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros((cap, HIST)))
-        self.npairs = np.zeros(1, np.int64)
+        self.npairs = np.zeros(2, np.int64)
         self.wall_p = np.array([w.point for w in self.plane_walls], float).reshape(-1, 3)
         self.wall_n = np.array([w.normal for w in self.plane_walls], float).reshape(-1, 3)
-        self.near = np.zeros((n, len(self.plane_walls)), dtype=bool)
-        self.whist = np.zeros((n, len(self.plane_walls), HIST))
+        self.near = np.zeros(n * len(self.plane_walls), np.int64)
+        self.whist = np.zeros((n * len(self.plane_walls), HIST))
         self.curved_near = np.zeros((n, len(self.curved_walls)), dtype=bool)
-        self.curved_hist = np.zeros((n, len(self.curved_walls), HIST))
+        self.curved_hist = np.zeros((len(self.curved_walls), n, HIST))
         self.point_hist: dict[tuple, np.ndarray] = {}
         self.ref_pos = b.position.copy()
         self.cforce = np.zeros((n, 3))
@@ -202,7 +204,7 @@ class DemSystem:
         """Initial contact forces as if the initial overlaps had been there before
         (no dashpot kick from the overlap history starting at zero)."""
         self._forces()
-        hists = [self.hist[:self.npairs[0]], self.whist.reshape(-1, HIST),
+        hists = [self.hist[:self.npairs[0]], self.whist,
                  self.curved_hist.reshape(-1, HIST)] + list(self.point_hist.values())
         for h in hists:
             h[:, 1] = h[:, 0]
@@ -302,7 +304,7 @@ class DemSystem:
         b = self.bodies
         c = 0
         for w, wall in enumerate(self.curved_walls):
-            h = self.curved_hist[:, w]
+            h = self.curved_hist[w]
             idx = np.flatnonzero(b.round & (self.curved_near[:, w] | (h[:, 0] > 0) | (h[:, 1] > 0)))
             if len(idx) == 0:
                 continue
@@ -314,7 +316,7 @@ class DemSystem:
             c += point_forces(idx.astype(np.int64), np.full(len(idx), -1, np.int64), delta, nrm,
                               point, rows, b.position, b.velocity, b.omega, b.radius, b.inv_mass,
                               self.cforce, self.ctorque, self.par, self.dt)
-            self.curved_hist[idx, w] = rows
+            self.curved_hist[w, idx] = rows
         return c
 
     def _shaped_forces(self) -> int:
@@ -332,7 +334,7 @@ class DemSystem:
             return ((pts - b.position[i]) @ rot[i])[:, :dim]
 
         def normals_world(i: int, pts_local: np.ndarray) -> np.ndarray:
-            nl = np.asarray(b.shapes[i].normal(pts_local), float)
+            nl = shape_normals(b.shapes[i], pts_local, b.radius[i])
             return _pad3(nl) @ rot[i].T
 
         for i in self._shaped:
