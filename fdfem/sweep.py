@@ -41,7 +41,8 @@ log = get_logger("fdfem.sweep")  # not __name__: that is "__main__" under python
 
 __all__ = ["Case", "CaseRun", "CaseFailed", "SubprocessRunner", "split_values",
            "parse_sweep_option", "parse_sweep_options", "toml_value", "expand_cases",
-           "plan_cases", "default_out", "sweep", "write_sweep_csv", "plot_sweep", "main"]
+           "plan_cases", "default_out", "sweep", "sweep_columns", "write_sweep_csv",
+           "plot_sweep", "main"]
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
@@ -417,7 +418,8 @@ def sweep(scene_path: str | Path, params: Mapping[str, Sequence[Any]], out: str 
 
     Returns one dict per case, in case order: the case's summary (``summary.json``) with
     ``case`` (folder name), ``params`` and ``status`` (``"ok"`` or ``"failed: <first
-    line of the error>"``) added; a failed case has empty ``quantities``.  With
+    line of the error>"``) added; a failed case has empty ``quantities`` and as
+    ``wall_time`` the time until it failed.  With
     ``resume``, cases whose folder holds a summary are not run again; without, every
     case is rerun and its folder replaced.  ``runner`` runs one :class:`CaseRun`
     (default: :class:`SubprocessRunner`).  Bad input raises :class:`ConfigError`
@@ -471,13 +473,25 @@ def _run_case(case: Case, out: Path, scene_path: str | Path, np: int, runner: Ru
         text = str(err).strip().splitlines()
         message = text[0] if isinstance(err, CaseFailed) and text else \
             f"{type(err).__name__}: {text[0] if text else ''}".rstrip(": ")
-        return {"status": f"failed: {message}", "quantities": {},
-                "wall_time": time.perf_counter() - t0}
+        return _failed(message, time.perf_counter() - t0, np)
     summary = _read_summary(folder)
     if summary is None:
-        return {"status": "failed: the run wrote no summary.json", "quantities": {},
-                "wall_time": time.perf_counter() - t0}
+        return _failed("the run wrote no summary.json", time.perf_counter() - t0, np)
     return dict(summary, status="ok")
+
+
+def _failed(message: str, seconds: float, ranks: int) -> dict:
+    """The result of a failed case: no quantities, wall_time = time until it failed."""
+    return {"status": f"failed: {message}", "quantities": {}, "wall_time": seconds, "ranks": ranks}
+
+
+def _json_default(value: Any) -> Any:
+    """numpy scalars (and other numbers) given through the Python API, for cases.json."""
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, numbers.Real):
+        return float(value)
+    return str(value)
 
 
 def _write_cases_json(path: Path, scene_path: str | Path, params: Mapping[str, Sequence[Any]],
@@ -486,7 +500,7 @@ def _write_cases_json(path: Path, scene_path: str | Path, params: Mapping[str, S
             "params": {k: list(v) for k, v in params.items()},
             "cases": {c.name: {"index": c.index, "params": c.params,
                                "overrides": list(c.overrides)} for c in cases}}
-    _atomic_write(path, json.dumps(_plain(data), indent=2) + "\n")
+    _atomic_write(path, json.dumps(_plain(data), indent=2, default=_json_default) + "\n")
 
 
 def _atomic_write(path: Path, text: str) -> None:

@@ -214,6 +214,7 @@ def test_failed_case_is_reported_and_the_sweep_goes_on(scene_file, tmp_path):
     assert results[1]["quantities"] == {} and not (out / results[1]["case"]).exists()
     rows = read_rows(out / "sweep.csv")
     assert rows[1]["status"] == "failed: RuntimeError: diverged at Re = 2" and rows[1]["cd"] == ""
+    assert rows[1]["ranks"] == "1" and rows[1]["dofs"] == "" and float(rows[1]["wall_time"]) >= 0
     assert float(rows[2]["cd"]) == 24 / 3 + 0.25
     # the failed case runs again on resume, the others do not
     runner = FakeRunner()
@@ -258,6 +259,11 @@ def test_plot_lines_numeric_and_categorical(scene_file, tmp_path):
     lines = plot_sweep(tmp_path / "cat" / "p.png", results, "cd", "time.scheme")
     assert lines == {"": [("steady", 2.65), ("coupled", 2.65)]}
     assert (tmp_path / "cat" / "p.png").stat().st_size > 1000
+    # --zip: the other parameters vary together with the plotted one: one line
+    zipped = sweep(scene_file, {"flow.reynolds": [10, 100], "mesh.h": [0.25, 0.125]}, tmp_path / "z",
+                   zip=True, runner=FakeRunner())
+    assert plot_sweep(tmp_path / "z" / "p.png", zipped, "cd", "flow.reynolds", zip=True) == {
+        "": [(10, pytest.approx(2.65)), (100, pytest.approx(0.365))]}
     with pytest.raises(ConfigError, match="no finished case has a number 'lift'; quantities: cd"):
         plot_sweep(tmp_path / "x.png", results, "lift", "time.scheme")
 
