@@ -495,11 +495,14 @@ def box_walls(lower: Sequence[float], upper: Sequence[float], dim: int = 3) -> l
     """The planes of the box [lower, upper] facing inwards (2D: the four sides)."""
     walls = []
     names = "xyz"
+    lo, hi = np.zeros(3), np.zeros(3)
+    lo[:min(3, len(lower))] = np.asarray(lower, float)[:3]
+    hi[:min(3, len(upper))] = np.asarray(upper, float)[:3]
     for a in range(dim):
         n = np.zeros(3)
         n[a] = 1.0
-        walls.append(PlaneWall(np.asarray(lower, float)[:3] * n, n, f"{names[a]}_min"))
-        walls.append(PlaneWall(np.asarray(upper, float)[:3] * n, -n, f"{names[a]}_max"))
+        walls.append(PlaneWall(lo * n, n, f"{names[a]}_min"))
+        walls.append(PlaneWall(hi * n, -n, f"{names[a]}_max"))
     return walls
 
 
