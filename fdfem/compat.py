@@ -260,3 +260,50 @@ def cell_meshtags(mesh, cells, value: int = 1):
 def dof_coordinates(space) -> np.ndarray:
     """Coordinates (n_local_with_ghosts, 3) of the dofs (blocks) of a Lagrange space."""
     return space.tabulate_dof_coordinates()
+
+
+def entity_midpoints(mesh, dim: int, entities) -> np.ndarray:
+    """Midpoints (n, 3) of local entities of dimension ``dim``."""
+    return dmesh.compute_midpoints(mesh, dim, np.asarray(entities, dtype=np.int32))
+
+
+# --- colour function (fdfem.colour) -------------------------------------------------
+def dg0_cell_dofs(space) -> np.ndarray:
+    """Dof of each local cell (owned, then ghosts) of a DG0 space."""
+    return np.asarray(space.dofmap.list.array, dtype=np.int64).reshape(-1)
+
+
+def points_in_mesh(mesh, tree, points: np.ndarray) -> np.ndarray:
+    """Boolean (n,): does a local cell (owned or ghost) contain each point (n, 3)?"""
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return np.zeros(0, dtype=bool)
+    candidates = geometry.compute_collisions(tree, points)
+    colliding = geometry.compute_colliding_cells(mesh, candidates, points)
+    return np.diff(colliding.offsets) > 0
+
+
+__all__ += ["dg0_cell_dofs", "points_in_mesh"]
+
+
+# --- walls for contact (fdfem.walls) --------------------------------------------------
+def facet_vertex_coordinates(mesh, facets) -> np.ndarray:
+    """Coordinates (n, vertices per facet, 3) of the vertices of local ``facets``."""
+    import dolfinx.cpp.mesh as cmesh
+    facets = np.asarray(facets, dtype=np.int32)
+    nodes = cmesh.entities_to_geometry(getattr(mesh, "_mesh", mesh), mesh.topology.dim - 1, facets, False)
+    return mesh.geometry.x[nodes]
+
+
+__all__ += ["facet_vertex_coordinates"]
+
+
+def boundary_facet_cell(mesh, facets) -> np.ndarray:
+    """The (one) cell adjacent to each boundary facet, aligned with ``facets``."""
+    tdim = mesh.topology.dim
+    mesh.topology.create_connectivity(tdim - 1, tdim)
+    conn = mesh.topology.connectivity(tdim - 1, tdim)
+    return np.array([conn.links(f)[0] for f in np.asarray(facets, dtype=np.int32)], dtype=np.int32)
+
+
+__all__ += ["boundary_facet_cell"]
