@@ -169,7 +169,10 @@ class ImmersedConfig:
         "subcell", "lambda per cell: eq. (10) vertex fraction, or sub-cell sampling")
     subcell_points: int = param(4, "subcell: sample points per cell edge", ge=2, le=16)
     reconstruction_order: int = param(2, "order of the interface velocity polynomial (eqs 3-5)", ge=0, le=2)
-    penalty: float = param(1.0, "forcing strength factor of the semi-implicit term", gt=0)
+    penalty: float = param(
+        1e3, "gamma of the forcing s = chi gamma/dt (u_ib - u) (eq. 2); |u - u_ib| ~ 1/gamma", gt=0)
+    probe_spacing: float = param(
+        1.0, "delta of eqs (3)-(4) in units of the interface cell size", gt=0)
     signed_distance_cells: int = param(64, "cells per axis of each body's signed-distance grid", ge=8)
 
 

@@ -1,0 +1,417 @@
+"""Fictitious-domain (HFDIB) forcing: interface velocity, forcing forms, body forces.
+
+Section 2.1 of the HFDIB-DEM paper.  Bodies are not in the mesh; the colour function
+lambda (``fdfem.colour``) marks the cells they cover, and the forcing term ``s`` of
+eq. (2) drives the fluid velocity to the body velocity ``u_ib`` in the internal and
+interface cells.  In the finite-element setting:
+
+* ``u_ib`` is a function in the velocity space V.  At the dofs of internal cells it is
+  the rigid velocity v + omega x r.  At the dofs of interface cells it is reconstructed
+  along the body normal with the polynomial of eq. (3) through the surface velocity u_S
+  and the fluid velocity at r_S + delta n and r_S + 2 delta n, falling back to eq. (4)
+  and eq. (5) when the probe points are not in the fluid (walls, other bodies).
+* The forcing is a penalised direct forcing, semi-implicit in u^{n+1}::
+
+      s = chi gamma / dt (u_ib - u^{n+1}),   chi = ceil(lambda)   (eq. (2))
+
+  ``lhs`` adds ``gamma/dt chi u.v dx`` to the implicit momentum operator and ``rhs``
+  adds ``gamma/dt chi u_ib.v dx`` to the right-hand side.  The paper's s replaces the
+  momentum balance in the forced cells by u = u_ib; the penalty does the same up to a
+  relative error ~ 1/gamma (the other momentum terms are O(1) against gamma/dt), so
+  gamma = ``immersed.penalty`` is large (default 1e3: |u - u_ib| inside bodies is a
+  fraction of a percent of U, the LU solves are unaffected).  The steady (Newton)
+  scheme has no dt: pass ``dt=None`` and a ``time_scale`` (L/U), then the rate is
+  gamma / time_scale.
+* The hydrodynamic force is eq. (7), F = -rho_f sum_K s(K) |K|, i.e. the reaction of
+  the forcing, integrated exactly over the forcing cells of each body, plus the rate of
+  change of the momentum of the fluid inside the body (internal-fluid inertia), which
+  is zero for fixed bodies.  Torque likewise about the body's centre.
+
+Who scatters: ``update`` writes ``u_ib`` on every local dof of the forcing cells
+(owned and ghost), adds ghost contributions to their owners and forward-scatters, so
+``u_ib`` is consistent on all ranks on return.  Probe points are gathered on every
+rank and evaluated on the rank that owns the containing cell (one collective per call).
+"""
+from __future__ import annotations
+
+import typing
+from dataclasses import dataclass, field
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+
+from . import compat
+from .log import get_logger
+
+if typing.TYPE_CHECKING:  # pragma: no cover
+    from .colour import BodyCells, ColourField
+    from .scene import ImmersedConfig
+
+__all__ = ["BodyState", "ImmersedForcing", "rigid_velocity", "interface_velocity"]
+
+log = get_logger("fdfem.fictitious")
+
+
+@dataclass
+class BodyState:
+    """What the forcing needs to know about one body at one time level."""
+    shape: typing.Any                    # fdfem.shapes.Shape (body frame)
+    pose: typing.Any                     # fdfem.shapes.Pose (position, rotation)
+    velocity: np.ndarray                 # (dim,) velocity of the centre of mass
+    angular_velocity: typing.Any = 0.0   # 2D: scalar (or 3-vector, z used); 3D: (3,)
+
+    @property
+    def centre(self) -> np.ndarray:
+        return np.asarray(self.pose.position, dtype=float)
+
+
+def _omega(angular_velocity: typing.Any, dim: int) -> np.ndarray | float:
+    w = np.atleast_1d(np.asarray(angular_velocity, dtype=float))
+    if dim == 2:
+        return float(w[-1]) if w.size else 0.0
+    return np.resize(w, 3) if w.size else np.zeros(3)
+
+
+def rigid_velocity(x: np.ndarray, centre: np.ndarray, velocity: np.ndarray,
+                   angular_velocity: typing.Any) -> np.ndarray:
+    """Rigid-body velocity v + omega x (x - c) at points x (n, dim)."""
+    x = np.asarray(x, dtype=float)
+    dim = x.shape[1]
+    r = x - np.asarray(centre, dtype=float)[:dim]
+    v = np.broadcast_to(np.asarray(velocity, dtype=float)[:dim], r.shape).copy()
+    w = _omega(angular_velocity, dim)
+    if dim == 2:
+        v[:, 0] -= w * r[:, 1]
+        v[:, 1] += w * r[:, 0]
+    else:
+        v += np.cross(w, r)
+    return v
+
+
+def interface_velocity(d: np.ndarray, u_s: np.ndarray, u_p1: np.ndarray, u_p2: np.ndarray,
+                       u_c: np.ndarray, lam: np.ndarray, delta: float | np.ndarray,
+                       order: np.ndarray) -> np.ndarray:
+    """u_ib at distance d (n,) from the surface along the normal, per point order 2/1/0.
+
+    order 2: eq. (3), the parabola through u_S (d=0), u_P1 (d=delta), u_P2 (d=2 delta);
+    order 1: eq. (4), the line through u_S and u_P1;
+    order 0: eq. (5), the lambda-blend of u_S and the current fluid velocity u_C.
+    """
+    d = np.asarray(d, dtype=float)[:, None]
+    delta = np.broadcast_to(np.asarray(delta, dtype=float), (len(d),))[:, None]
+    lam = np.asarray(lam, dtype=float)[:, None]
+    quad = ((u_p2 - 2 * u_p1 + u_s) / (2 * delta ** 2) * d ** 2
+            + (4 * u_p1 - u_p2 - 3 * u_s) / (2 * delta) * d + u_s)        # eq. (3)
+    lin = (u_p1 - u_s) / delta * d + u_s                                  # eq. (4)
+    blend = lam * u_s + (1 - lam) * u_c                                   # eq. (5)
+    order = np.asarray(order)[:, None]
+    return np.where(order == 2, quad, np.where(order == 1, lin, blend))
+
+
+@dataclass
+class _BodyNodes:
+    """Velocity nodes one body forces in the current update (local numbering)."""
+    inside: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    cells_owned: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    lam_owned: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+class ImmersedForcing:
+    """The HFDIB forcing of eq. (2) for the bodies of a scene, on velocity space V."""
+
+    mesh: typing.Any
+    V: fem.FunctionSpace
+    u_ib: fem.Function
+    gamma: fem.Constant
+    chi: fem.Function
+    stats: dict[str, int]
+
+    def __init__(self, V: fem.FunctionSpace, colour: "ColourField", config: "ImmersedConfig",
+                 dt: fem.Constant | None, density: float, time_scale: float | None = None,
+                 probe_spacing: float | None = None) -> None:
+        self.V = V
+        self.mesh = mesh = V.mesh
+        self.comm: MPI.Comm = mesh.comm
+        self.gdim = mesh.geometry.dim
+        self.tdim = mesh.topology.dim
+        self.colour = colour
+        self.config = config
+        self.density = float(density)
+        self.order = int(config.reconstruction_order)
+        self.probe_spacing = float(probe_spacing if probe_spacing is not None
+                                   else getattr(config, "probe_spacing", 1.0))
+        self.steady = dt is None
+        if dt is None:
+            if time_scale is None:
+                raise ValueError("ImmersedForcing: the steady scheme (dt=None) needs time_scale")
+            dt = fem.Constant(mesh, compat.ScalarType(time_scale))
+        self.dt = dt
+        self.gamma = fem.Constant(mesh, compat.ScalarType(config.penalty))
+        self.chi = colour.indicator
+        self.u_ib = fem.Function(V, name="u_ib")
+        self.weight = fem.Function(V, name="forcing_weight")   # beta: 1, or lambda in eq. (5)
+        self._target = fem.Function(V)         # beta * u_target
+        self._count = fem.Function(V)
+        self._u = fem.Function(V)              # copy of the fluid velocity for the forces
+
+        # velocity nodes: coordinates, cell -> node map, sizes
+        self.bs = V.dofmap.index_map_bs
+        imap = V.dofmap.index_map
+        self.num_nodes = imap.size_local + imap.num_ghosts
+        self.num_nodes_owned = imap.size_local
+        self.node_x = V.tabulate_dof_coordinates()[:, :self.gdim].copy()
+        self.cell_nodes = V.dofmap.list.array.reshape(-1, V.dofmap.dof_layout.num_dofs)
+        cmap = mesh.topology.index_map(self.tdim)
+        self.num_cells_owned = cmap.size_local
+        verts = compat.cell_vertex_coordinates(mesh)[:, :, :self.gdim]
+        edges = [np.linalg.norm(verts[:, i] - verts[:, j], axis=1)
+                 for i in range(verts.shape[1]) for j in range(i)]
+        self.cell_size = np.max(edges, axis=0)        # longest edge h_K
+        self._tree = compat.bounding_box_tree(mesh, entities=np.arange(self.num_cells_owned))
+
+        # eq. (7): per-cell moments of s and of u, tested with DG0 (compiled once)
+        x = ufl.SpatialCoordinate(mesh)
+        # -s: force density on the body (per unit fluid density)
+        s = self.gamma / self.dt * self.chi * (ufl.elem_mult(self.weight, self._u) - self._target)
+        moments = [s[i] for i in range(self.gdim)] + self._moment(x, s)
+        moments += [self._u[i] for i in range(self.gdim)] + self._moment(x, self._u)
+        self.num_moments = len(moments)
+        W = fem.VectorFunctionSpace(mesh, ("DG", 0), dim=self.num_moments)
+        w = ufl.TestFunction(W)
+        self._moment_form = fem.form(ufl.inner(ufl.as_vector(moments), w) * ufl.dx)
+        self._moment_vec = compat.create_vector(self._moment_form)
+        self._cell_dof = W.dofmap.list.array.reshape(-1)
+        self._residual_nodes = np.zeros(0, np.int32)
+        self._bodies: list[_BodyNodes] = []
+        self._previous_momentum: np.ndarray | None = None
+        self.stats = {"eq3": 0, "eq4": 0, "eq5": 0, "inside": 0}
+
+    def _moment(self, x, f) -> list:
+        """Components of x x f (about the origin): 1 in 2D, 3 in 3D."""
+        if self.gdim == 2:
+            return [x[0] * f[1] - x[1] * f[0]]
+        return [x[1] * f[2] - x[2] * f[1], x[2] * f[0] - x[0] * f[2], x[0] * f[1] - x[1] * f[0]]
+
+    # --- forms the fluid solver adds -------------------------------------------------
+    def lhs(self, u, v) -> ufl.Form:
+        """Implicit part of s (eq. (2)): gamma/dt chi (beta u).v dx."""
+        return self.gamma / self.dt * self.chi * ufl.inner(ufl.elem_mult(self.weight, u), v) * ufl.dx
+
+    def rhs(self, v) -> ufl.Form:
+        """Explicit part of s (eq. (2)): gamma/dt chi (beta u_target).v dx."""
+        return self.gamma / self.dt * self.chi * ufl.inner(self._target, v) * ufl.dx
+
+    # --- per step ---------------------------------------------------------------------
+    def update(self, bodies: typing.Sequence[BodyState], u_fluid: fem.Function,
+               cells: typing.Sequence["BodyCells"] | None = None) -> None:
+        """Rebuild u_ib for the bodies at their current poses (collective).
+
+        ``cells`` are the lists returned by ``ColourField.update`` for the same bodies in
+        the same order (the colour function must have been updated first); if omitted,
+        ``colour.cells`` (the last update's lists) is used.
+        """
+        if cells is None:
+            cells = getattr(self.colour, "cells", None)
+            if cells is None:
+                raise ValueError("ImmersedForcing.update needs the BodyCells of colour.update")
+        if len(cells) != len(bodies):
+            raise ValueError(f"{len(bodies)} bodies but {len(cells)} cell lists")
+        gdim, bs = self.gdim, self.bs
+        u_arr = u_fluid.x.array.reshape(-1, bs)
+        tgt = self._target.x.array.reshape(-1, bs)
+        wt = self.weight.x.array.reshape(-1, bs)
+        cnt = self._count.x.array.reshape(-1, bs)
+        tgt[:] = 0.0
+        wt[:] = 0.0
+        cnt[:] = 0.0
+
+        # body-wise cell size -> probe distance delta (one reduction for all bodies)
+        h_local = np.array([self.cell_size[c.interface_cells].max() if len(c.interface_cells)
+                            else 0.0 for c in cells] + [0.0])
+        h_body = np.zeros_like(h_local)
+        self.comm.Allreduce(h_local, h_body, op=MPI.MAX)
+        h_body = h_body[:-1]
+
+        self._bodies = []
+        pending = []        # (body index, nodes, d, n, r_s) of the outside interface nodes
+        inside_all = []
+        for b, (body, bc) in enumerate(zip(bodies, cells)):
+            internal = np.asarray(bc.internal_cells, dtype=np.int32)
+            interface = np.asarray(bc.interface_cells, dtype=np.int32)
+            n_int = np.unique(self.cell_nodes[internal])
+            n_if = np.setdiff1d(np.unique(self.cell_nodes[interface]), n_int, assume_unique=True)
+            X = self.node_x[n_if]
+            xb = body.pose.to_body(X)
+            d = np.asarray(body.shape.signed_distance(xb), dtype=float)
+            nrm = np.asarray(body.shape.normal(xb), dtype=float) @ np.asarray(
+                body.pose.rotation, dtype=float).T
+            rigid = dict(centre=body.centre, velocity=body.velocity,
+                         angular_velocity=body.angular_velocity)
+            inner = np.concatenate([n_int, n_if[d <= 0]])
+            tgt[inner, :gdim] = rigid_velocity(self.node_x[inner], **rigid)
+            wt[inner] = 1.0
+            cnt[inner] = 1.0
+            out = d > 0
+            r_s = X[out] - d[out, None] * nrm[out]
+            pending.append((b, n_if[out], d[out], nrm[out], r_s))
+            inside_all.append(inner)
+            owned = np.concatenate([internal, interface])
+            lam = np.concatenate([np.ones(len(internal)), np.asarray(bc.lam, dtype=float)])
+            keep = owned < self.num_cells_owned
+            self._bodies.append(_BodyNodes(inner, owned[keep], lam[keep]))
+
+        # probe points r_S + delta n, r_S + 2 delta n of every outside node (eqs (3), (4))
+        need = self.order >= 1
+        probes = []
+        for b, nodes, d, nrm, r_s in pending:
+            delta = self.probe_spacing * h_body[b]
+            probes.append(np.vstack([r_s + delta * nrm, r_s + 2 * delta * nrm]) if need
+                          else np.zeros((0, gdim)))
+        allp = np.vstack(probes) if probes else np.zeros((0, gdim))
+        values, found = self._evaluate(u_fluid, allp)
+        in_fluid = found & self._outside_bodies(allp, bodies)
+
+        stats = {"eq3": 0, "eq4": 0, "eq5": 0, "inside": int(sum(len(i) for i in inside_all))}
+        start = 0
+        for (b, nodes, d, nrm, r_s), pts in zip(pending, probes):
+            body = bodies[b]
+            m = len(nodes)
+            u_s = rigid_velocity(r_s, body.centre, body.velocity, body.angular_velocity)
+            h = h_body[b]
+            delta = self.probe_spacing * h
+            order = np.zeros(m, dtype=int)
+            u_p1 = u_p2 = np.zeros((m, gdim))
+            if need:
+                f1, f2 = in_fluid[start:start + m], in_fluid[start + m:start + 2 * m]
+                u_p1 = values[start:start + m]
+                u_p2 = values[start + m:start + 2 * m]
+                order[f1] = 1
+                if self.order == 2:
+                    order[f1 & f2] = 2
+                start += 2 * m
+            lam = np.clip(0.5 - d / max(h, 1e-300), 0.0, 1.0)   # planar-interface fraction
+            # eqs (3), (4): u_ib prescribed (weight 1); eq. (5) taken implicitly,
+            # u_ib = lam u_S + (1 - lam) u^{n+1}: weight lam, target lam u_S
+            beta = np.where(order > 0, 1.0, lam)
+            zero_c = np.zeros((m, gdim))
+            tgt[nodes, :gdim] = interface_velocity(d, u_s, u_p1, u_p2, zero_c, lam, delta, order)
+            wt[nodes] = beta[:, None]
+            cnt[nodes] = 1.0
+            stats["eq3"] += int(np.sum(order == 2))
+            stats["eq4"] += int(np.sum(order == 1))
+            stats["eq5"] += int(np.sum(order == 0))
+        self.stats = stats
+        self._residual_nodes = (np.unique(np.concatenate(inside_all)) if inside_all
+                                else np.zeros(0, np.int32))
+
+        # ghosts -> owners (average of the ranks that computed a node), then forward
+        for f in (self._target, self.weight, self._count):
+            compat.ghost_update_add(f.vector)
+        nown = self.num_nodes_owned
+        c = np.maximum(cnt[:nown], 1.0)
+        tgt[:nown] /= c
+        wt[:nown] /= c
+        for f in (self._target, self.weight):
+            compat.ghost_update_forward(f.vector)
+        # the reported u_ib (eq. (5) with the current fluid velocity where blended)
+        self.u_ib.x.array[:] = self._target.x.array + (1.0 - self.weight.x.array) * u_fluid.x.array
+
+    def _evaluate(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """u at points given by this rank, wherever they are (collective): (values, found)."""
+        comm, gdim = self.comm, self.gdim
+        counts = comm.allgather(len(points))
+        offset = int(sum(counts[:comm.rank]))
+        total = int(sum(counts))
+        pts = np.zeros((total, 3))
+        local = np.zeros((len(points), 3))
+        local[:, :gdim] = points
+        if comm.size == 1:
+            pts = local
+        else:
+            comm.Allgatherv(local.ravel(), [pts.ravel(), np.array(counts) * 3])
+        vals = np.zeros((total, gdim + 1))
+        if total:
+            cells = compat.colliding_cells(self.mesh, self._tree, pts)
+            hit = np.flatnonzero(cells >= 0)
+            if len(hit):
+                vals[hit, :gdim] = u.eval(pts[hit], cells[hit])[:, :gdim]
+                vals[hit, gdim] = 1.0
+        if comm.size > 1:
+            summed = np.zeros_like(vals)
+            comm.Allreduce(vals, summed, op=MPI.SUM)
+            vals = summed
+        mine = vals[offset:offset + len(points)]
+        n = mine[:, gdim]
+        found = n > 0
+        return mine[:, :gdim] / np.maximum(n, 1.0)[:, None], found
+
+    def _outside_bodies(self, points: np.ndarray, bodies: typing.Sequence[BodyState]) -> np.ndarray:
+        """True where a point is outside every body (in the fluid as far as bodies go)."""
+        ok = np.ones(len(points), dtype=bool)
+        for body in bodies:
+            near = np.flatnonzero(np.linalg.norm(points - body.centre[:self.gdim], axis=1)
+                                  <= body.shape.bounding_radius)
+            if len(near):
+                ok[near[body.shape.signed_distance(body.pose.to_body(points[near])) <= 0]] = False
+        return ok
+
+    # --- diagnostics and forces -----------------------------------------------------------
+    def residual(self, u_fluid: fem.Function) -> float:
+        """max |u - u_ib| over the velocity dofs inside the bodies (all ranks)."""
+        bs = self.bs
+        nodes = self._residual_nodes[self._residual_nodes < self.num_nodes_owned]
+        err = 0.0
+        if len(nodes):
+            diff = (u_fluid.x.array.reshape(-1, bs)[nodes] - self.u_ib.x.array.reshape(-1, bs)[nodes])
+            err = float(np.max(np.linalg.norm(diff, axis=1)))
+        return self.comm.allreduce(err, op=MPI.MAX)
+
+    def hydrodynamic_forces(self, u_fluid: fem.Function, bodies: typing.Sequence[BodyState] | None = None
+                            ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(F, T) on each body of the last update: eq. (7) plus internal-fluid inertia.
+
+        F = rho_f sum_K gamma/dt (u - u_ib)|_K  (= -rho_f sum s |K|) + d/dt rho_f int lambda u,
+        T likewise with (x - c) x, about the centre c of each body (``bodies``; the origin
+        if not given).  Reduced over ranks; 2D torque is a scalar in a 1-vector.
+        """
+        if u_fluid.x.array.shape == self._u.x.array.shape:
+            self._u.x.array[:] = u_fluid.x.array
+        else:
+            self._u.interpolate(u_fluid)
+        vec = self._moment_vec
+        with vec.localForm() as loc:
+            loc.set(0.0)
+        compat.assemble_vector(vec, self._moment_form)
+        k, g = self.num_moments, self.gdim
+        arr = vec.array.reshape(-1, k)
+        nrot = 1 if g == 2 else 3
+        local = np.zeros((len(self._bodies), k))
+        for b, bn in enumerate(self._bodies):
+            rows = arr[self._cell_dof[bn.cells_owned]]
+            local[b, :g + nrot] = rows[:, :g + nrot].sum(axis=0)
+            local[b, g + nrot:] = (bn.lam_owned[:, None] * rows[:, g + nrot:]).sum(axis=0)
+        total = np.zeros_like(local)
+        self.comm.Allreduce(local, total, op=MPI.SUM)
+        rho = self.density
+        out = []
+        momentum = rho * total[:, g + nrot:]
+        dmom = np.zeros_like(momentum)
+        if (not self.steady and self._previous_momentum is not None
+                and self._previous_momentum.shape == momentum.shape):
+            dmom = (momentum - self._previous_momentum) / float(self.dt.value)
+        self._previous_momentum = momentum
+        for b in range(len(self._bodies)):
+            c = np.zeros(3) if bodies is None else np.resize(bodies[b].centre, 3)
+            F = rho * total[b, :g] + dmom[b, :g]
+            T0 = rho * total[b, g:g + nrot] + dmom[b, g:]
+            F3 = np.resize(F, 3) if g == 3 else np.array([F[0], F[1], 0.0])
+            Tc = np.cross(c, F3)
+            T = T0 - (Tc[2:] if g == 2 else Tc)
+            out.append((F, T))
+        return out
+
+    def reset_inertia(self) -> None:
+        """Forget the internal-fluid momentum history (steady solves, restarts)."""
+        self._previous_momentum = None
