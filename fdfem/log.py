@@ -5,7 +5,7 @@ import logging
 import sys
 import time
 
-__all__ = ["get_logger", "ProgressBar", "comm_rank"]
+__all__ = ["get_logger", "ProgressBar", "comm_rank", "quiet_compiler_logs"]
 
 
 def comm_rank() -> int:
@@ -82,3 +82,12 @@ class ProgressBar:
         if self.enabled and self.tty:
             self.stream.write("\n")
             self.stream.flush()
+
+
+def quiet_compiler_logs() -> None:
+    """Silence the INFO lines of the form compiler's C build (setuptools logs to the
+    root logger) for command-line runs; fdfem's own logger is unaffected."""
+    root = logging.getLogger()
+    root.setLevel(logging.WARNING)
+    for name in ("ffcx", "UFL", "dijitso", "setuptools", "distutils"):
+        logging.getLogger(name).setLevel(logging.WARNING)

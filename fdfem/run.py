@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from .config import ConfigError, describe
-from .log import comm_rank
+from .log import comm_rank, quiet_compiler_logs
 from .scene import Scene, load_scene
 
 DEFAULT_SCENE = Path(__file__).parent / "data" / "default.toml"
@@ -46,6 +46,11 @@ def parser() -> argparse.ArgumentParser:
                         "values are read as TOML (numbers, true/false, [lists], \"strings\")")
     p.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p.add_argument("--checkpoint-every", type=int, default=0, metavar="N",
+                   help="write a checkpoint every N steps into DIR/checkpoint (Ctrl-C always "
+                        "writes a final one)")
+    p.add_argument("--restart", metavar="DIR",
+                   help="continue from the checkpoint in results folder DIR (same scene, ranks)")
     p.add_argument("--help-scene", action="store_true", help="list every scene key and exit")
     p.add_argument("--check", action="store_true", help="load and check the scene, then exit")
     return p
@@ -53,6 +58,7 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    quiet_compiler_logs()
     if args.help_scene:
         print("\n".join(describe(Scene)))
         return 0
@@ -65,7 +71,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"scene '{scene.name}' is valid")
             return 0
         from .simulation import run_scene
-        summary = run_scene(scene, out, overwrite=args.overwrite, progress=not args.quiet)
+        if args.checkpoint_every < 0:
+            raise ConfigError(f"--checkpoint-every {args.checkpoint_every} must be >= 0")
+        if args.restart and Path(args.restart).resolve() == out.resolve():
+            raise ConfigError("--restart DIR and --out must differ (the old results stay as they are)")
+        summary = run_scene(scene, out, overwrite=args.overwrite, progress=not args.quiet,
+                            checkpoint_every=args.checkpoint_every, restart=args.restart)
     except ConfigError as err:
         if comm_rank() == 0:
             print(f"fdfem: error: {err}", file=sys.stderr)
