@@ -49,7 +49,8 @@ if typing.TYPE_CHECKING:  # pragma: no cover
     from .colour import BodyCells, ColourField
     from .scene import ImmersedConfig
 
-__all__ = ["BodyState", "ImmersedForcing", "rigid_velocity", "interface_velocity"]
+__all__ = ["BodyState", "ImmersedForcing", "rigid_velocity", "interface_velocity",
+           "solve_steady_immersed", "PrescribedBody", "immersed_quantities"]
 
 log = get_logger("fdfem.fictitious")
 
@@ -186,6 +187,7 @@ class ImmersedForcing:
         self._residual_nodes = np.zeros(0, np.int32)
         self._bodies: list[_BodyNodes] = []
         self._previous_momentum: np.ndarray | None = None
+        self._layouts: dict[int, bool] = {}
         self.stats = {"eq3": 0, "eq4": 0, "eq5": 0, "inside": 0}
 
     def _moment(self, x, f) -> list:
@@ -219,7 +221,7 @@ class ImmersedForcing:
         if len(cells) != len(bodies):
             raise ValueError(f"{len(bodies)} bodies but {len(cells)} cell lists")
         gdim, bs = self.gdim, self.bs
-        u_arr = u_fluid.x.array.reshape(-1, bs)
+        u_fluid = self._as_own(u_fluid)
         tgt = self._target.x.array.reshape(-1, bs)
         wt = self.weight.x.array.reshape(-1, bs)
         cnt = self._count.x.array.reshape(-1, bs)
@@ -318,6 +320,23 @@ class ImmersedForcing:
         # the reported u_ib (eq. (5) with the current fluid velocity where blended)
         self.u_ib.x.array[:] = self._target.x.array + (1.0 - self.weight.x.array) * u_fluid.x.array
 
+    def _as_own(self, u: fem.Function) -> fem.Function:
+        """``u`` itself if its dofs are numbered like V's, else its interpolant in V."""
+        space = u.function_space
+        if space is self.V:
+            return u
+        key = id(space)
+        if key not in self._layouts:
+            x = space.tabulate_dof_coordinates()
+            same = (x.shape == self.V.tabulate_dof_coordinates().shape
+                    and space.dofmap.index_map_bs == self.bs
+                    and np.allclose(x[:, :self.gdim], self.node_x))
+            self._layouts[key] = bool(self.comm.allreduce(same, op=MPI.LAND))
+        if self._layouts[key]:
+            return u
+        self._u.interpolate(u)
+        return self._u
+
     def _evaluate(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """u at points given by this rank, wherever they are (collective): (values, found)."""
         comm, gdim = self.comm, self.gdim
@@ -361,6 +380,7 @@ class ImmersedForcing:
     def residual(self, u_fluid: fem.Function) -> float:
         """max |u - u_ib| over the velocity dofs inside the bodies (all ranks)."""
         bs = self.bs
+        u_fluid = self._as_own(u_fluid)
         nodes = self._residual_nodes[self._residual_nodes < self.num_nodes_owned]
         err = 0.0
         if len(nodes):
@@ -376,10 +396,9 @@ class ImmersedForcing:
         T likewise with (x - c) x, about the centre c of each body (``bodies``; the origin
         if not given).  Reduced over ranks; 2D torque is a scalar in a 1-vector.
         """
-        if u_fluid.x.array.shape == self._u.x.array.shape:
+        u_fluid = self._as_own(u_fluid)
+        if u_fluid is not self._u:
             self._u.x.array[:] = u_fluid.x.array
-        else:
-            self._u.interpolate(u_fluid)
         vec = self._moment_vec
         with vec.localForm() as loc:
             loc.set(0.0)
@@ -415,3 +434,185 @@ class ImmersedForcing:
     def reset_inertia(self) -> None:
         """Forget the internal-fluid momentum history (steady solves, restarts)."""
         self._previous_momentum = None
+
+
+def solve_steady_immersed(solver: typing.Any, forcing: ImmersedForcing,
+                          bodies: typing.Sequence[BodyState], tol: float = 1e-6,
+                          max_iterations: int = 100) -> int:
+    """Steady flow with immersed bodies: fixed point u -> u_ib(u) -> Newton solve.
+
+    u_ib of the interface cells depends on the flow (eqs (3)-(5)), so the steady solve
+    is repeated with u_ib rebuilt from an Aitken-relaxed velocity until the velocity
+    changes by less than ``tol`` (max norm, relative to max |u|).  The colour function
+    must be up to date.  Returns the number of fixed-point iterations.
+    """
+    comm = forcing.comm
+    u_k = fem.Function(solver.V)
+    u_k.x.array[:] = solver.u.x.array
+    nown = solver.V.dofmap.index_map.size_local * solver.V.dofmap.index_map_bs
+    r_old = None
+    omega = 0.5
+    for k in range(1, max_iterations + 1):
+        forcing.update(bodies, u_k)
+        solver.solve_steady()
+        r = solver.u.x.array - u_k.x.array
+        scale = comm.allreduce(float(np.max(np.abs(solver.u.x.array[:nown]))) if nown else 0.0,
+                               op=MPI.MAX)
+        change = comm.allreduce(float(np.max(np.abs(r[:nown]))) if nown else 0.0, op=MPI.MAX)
+        log.info("immersed steady iteration %d: max |du| / max |u| = %.3e (relaxation %.2f)",
+                 k, change / max(scale, 1e-300), omega)
+        if change <= tol * max(scale, 1e-300):
+            forcing.update(bodies, solver.u)
+            return k
+        if r_old is not None:                       # Aitken's delta-squared relaxation
+            dr = r[:nown] - r_old[:nown]
+            num = comm.allreduce(float(np.dot(r_old[:nown], dr)), op=MPI.SUM)
+            den = comm.allreduce(float(np.dot(dr, dr)), op=MPI.SUM)
+            if den > 0:
+                omega = float(np.clip(-omega * num / den, 0.05, 1.5))
+        u_k.x.array[:] += omega * r
+        u_k.x.scatter_forward()
+        r_old = r
+    raise RuntimeError(f"immersed steady solve did not converge in {max_iterations} iterations")
+
+
+class PrescribedBody:
+    """A fixed body or one moving with ``motion = 'prescribed'`` velocities of t.
+
+    ``state(t)`` is the BodyState at time t: the position is integrated from the
+    prescribed velocity (midpoint rule on the steps it is asked for), the 2D angle /
+    3D rotation likewise from the angular velocity.  Free bodies are the DEM's.
+    """
+
+    def __init__(self, name: str, cfg: typing.Any, dim: int, shape: typing.Any) -> None:
+        from .expressions import scalar_expression
+        from .shapes import Pose
+        if cfg.motion not in ("fixed", "prescribed"):
+            raise ValueError(f"body.{name}: motion '{cfg.motion}' is not driven by fdfem.fictitious")
+        self.name, self.dim, self.shape = name, dim, shape
+        self.pose = Pose.from_config(cfg, dim, name)
+        self.t = 0.0
+        nrot = 1 if dim == 2 else 3
+        if cfg.motion == "fixed":
+            self._v = [scalar_expression(0.0)] * dim
+            self._w = [scalar_expression(0.0)] * nrot
+        else:
+            v = list(cfg.prescribed_velocity) or [0.0] * dim
+            w = list(cfg.prescribed_angular_velocity) or [0.0] * nrot
+            w = w[-1:] if dim == 2 else w
+            self._v = [scalar_expression(e, f"body.{name}.prescribed_velocity") for e in v[:dim]]
+            self._w = [scalar_expression(e, f"body.{name}.prescribed_angular_velocity")
+                       for e in w[:nrot]]
+
+    def velocity(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        return (np.array([e.value_at(t) for e in self._v]),
+                np.array([e.value_at(t) for e in self._w]))
+
+    def state(self, t: float) -> BodyState:
+        if t != self.t:                                   # advance the pose to t
+            v, w = self.velocity(0.5 * (self.t + t))
+            h = t - self.t
+            self.pose.position = self.pose.position + h * v
+            if self.dim == 2:
+                a = h * float(w[0])
+                c, s = np.cos(a), np.sin(a)
+                self.pose.rotation = np.array([[c, -s], [s, c]]) @ self.pose.rotation
+            elif np.linalg.norm(w) > 0:
+                k = w / np.linalg.norm(w)
+                a = h * np.linalg.norm(w)
+                K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+                Rw = np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+                self.pose.rotation = Rw @ self.pose.rotation
+            self.t = t
+        v, w = self.velocity(t)
+        return BodyState(self.shape, self.pose, v, w[0] if self.dim == 2 else w)
+
+
+def immersed_quantities(scene: typing.Any, comm: MPI.Comm = MPI.COMM_WORLD,
+                        record: typing.Callable[..., None] | None = None) -> dict[str, typing.Any]:
+    """Run a scene whose bodies are fixed or prescribed and return its quantities.
+
+    A minimal loop until the driver (``fdfem.simulation``) takes immersed bodies over:
+    per step ``colour.update``, ``forcing.update``, ``solver.step``,
+    ``forcing.hydrodynamic_forces``; steady scenes use :func:`solve_steady_immersed`.
+    Returns ``quantities`` (the FlowMonitor's, names as the body-fitted twins), the
+    ``series``, ``residual`` (max |u - u_ib| inside the bodies at the end), ``stats``
+    (dofs reconstructed by eq. (3)/(4)/(5) and inside, all ranks), ``timings``
+    (seconds: colour, reconstruction, forces, fluid), ``num_dofs`` and ``cells``.
+    ``record(sim_objects)`` is called after every step if given (tests, plots).
+    """
+    import time as _time
+    from .colour import ColourField
+    from .diagnostics import FlowMonitor
+    from .fluid import make_fluid_solver
+    from .meshing import build_mesh
+    from .shapes import make_shape
+
+    md = build_mesh(scene.mesh, comm)
+    mesh, dim = md.mesh, md.dim
+    base = None
+    if scene.source:
+        from pathlib import Path
+        base = Path(scene.source).parent
+    bodies = [PrescribedBody(name, cfg, dim, make_shape(cfg, dim, name,
+                                                        scene.immersed.signed_distance_cells, base))
+              for name, cfg in scene.body.items()]
+    names = [b.name for b in bodies]
+    colour = ColourField(mesh, scene.immersed)
+    steady = scene.time.scheme == "steady"
+    k = scene.numerics.velocity_degree
+    # a velocity space numbered like the solver's (the forcing checks, else interpolates)
+    V = (compat.vector_space(mesh, k) if scene.time.scheme == "projection"
+         else compat.collapse_sub(compat.taylor_hood_space(mesh, k), 0)[0])
+    dt = None if steady else fem.Constant(mesh, compat.ScalarType(scene.time.dt))
+    forcing = ImmersedForcing(V, colour, scene.immersed, dt, scene.fluid.density,
+                              time_scale=scene.flow.length / scene.flow.velocity)
+    solver = make_fluid_solver(mesh, md.facet_tags, md.groups, scene, forcing=forcing)
+    forces: dict[str, np.ndarray] = {n: np.zeros(dim) for n in names}
+    monitor = FlowMonitor(solver, scene, md.facet_tags, md.groups,
+                          body_forces=lambda name: forces[name])
+    timings = {"colour": 0.0, "reconstruction": 0.0, "forces": 0.0, "fluid": 0.0}
+
+    def forces_now(states):
+        t0 = _time.perf_counter()
+        for n, (F, _T) in zip(names, forcing.hydrodynamic_forces(solver.u, states)):
+            forces[n] = F
+        timings["forces"] += _time.perf_counter() - t0
+
+    def colour_now(states):
+        t0 = _time.perf_counter()
+        colour.update([(b.shape, b.pose) for b in states])
+        timings["colour"] += _time.perf_counter() - t0
+
+    steps = 0
+    if steady:
+        states = [b.state(0.0) for b in bodies]
+        colour_now(states)
+        t0 = _time.perf_counter()
+        steps = solve_steady_immersed(solver, forcing, states)
+        timings["fluid"] += _time.perf_counter() - t0
+        forces_now(states)
+        monitor.record(solver.t)
+    else:
+        for n in range(scene.num_steps):
+            t_next = solver.t + float(solver.dt.value)
+            states = [b.state(t_next) for b in bodies]
+            colour_now(states)
+            t0 = _time.perf_counter()
+            forcing.update(states, solver.u)
+            timings["reconstruction"] += _time.perf_counter() - t0
+            t0 = _time.perf_counter()
+            solver.step()
+            timings["fluid"] += _time.perf_counter() - t0
+            forces_now(states)
+            if (n + 1) % scene.output.series_every == 0:
+                monitor.record(solver.t)
+            if record is not None:
+                record(dict(solver=solver, forcing=forcing, colour=colour, states=states,
+                            mesh_data=md))
+            steps += 1
+    ncells = comm.allreduce(compat.num_cells_local(mesh), op=MPI.SUM)
+    stats = {k: comm.allreduce(v, op=MPI.SUM) for k, v in forcing.stats.items()}
+    return dict(quantities=monitor.quantities(), series=monitor.series(), stats=stats,
+                residual=forcing.residual(solver.u), timings=timings, steps=steps,
+                num_dofs=solver.num_dofs, cells=ncells, h_min=md.h_min)

@@ -1,11 +1,5 @@
-"""HFDIB forcing (fdfem.fictitious): reconstruction eqs (3)-(5), forcing, eq. (7) torque.
-
-Stand-in geometry: an analytic disk and a vertex-fraction colour function (eq. (10))
-until fdfem.shapes / fdfem.colour land; the API is theirs (Shape, Pose, BodyCells).
-"""
+"""HFDIB forcing (fdfem.fictitious): reconstruction eqs (3)-(5), forcing, eq. (7) torque."""
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -15,74 +9,10 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from fdfem import compat
+from fdfem.colour import ColourField
 from fdfem.fictitious import BodyState, ImmersedForcing, interface_velocity, rigid_velocity
 from fdfem.scene import ImmersedConfig
-
-
-# --- stand-ins with the shapes/colour API --------------------------------------------
-class Disk:
-    dim = 2
-
-    def __init__(self, radius: float) -> None:
-        self.radius = radius
-        self.bounding_radius = radius
-
-    def signed_distance(self, x):
-        return np.linalg.norm(x, axis=1) - self.radius
-
-    def normal(self, x):
-        r = np.linalg.norm(x, axis=1)
-        return x / np.maximum(r, 1e-300)[:, None]
-
-    def contains(self, x):
-        return self.signed_distance(x) < 0
-
-
-@dataclass
-class Pose:
-    position: np.ndarray
-    rotation: np.ndarray
-
-    def to_body(self, x):
-        return (x - self.position) @ self.rotation
-
-    def to_world(self, x):
-        return x @ self.rotation.T + self.position
-
-
-@dataclass
-class BodyCells:
-    internal_cells: np.ndarray
-    interface_cells: np.ndarray
-    lam: np.ndarray
-
-
-class VertexColour:
-    """lambda = fraction of cell vertices inside (eq. (10)), DG0; indicator = ceil(lambda)."""
-
-    def __init__(self, mesh) -> None:
-        Q = compat.dg0_space(mesh)
-        self.lam = fem.Function(Q, name="lambda")
-        self.indicator = fem.Function(Q, name="indicator")
-        self.verts = compat.cell_vertex_coordinates(mesh)[:, :, :2]
-        self.cell_dof = Q.dofmap.list.array
-        self.cells = None
-
-    def update(self, bodies):
-        total = np.zeros(len(self.verts))
-        out = []
-        for shape, pose in bodies:
-            nc, nv, _ = self.verts.shape
-            inside = shape.contains(pose.to_body(self.verts.reshape(-1, 2))).reshape(nc, nv)
-            lam = inside.mean(axis=1)
-            total += lam
-            out.append(BodyCells(np.flatnonzero(lam == 1).astype(np.int32),
-                                 np.flatnonzero((lam > 0) & (lam < 1)).astype(np.int32),
-                                 lam[(lam > 0) & (lam < 1)]))
-        self.lam.x.array[self.cell_dof] = np.minimum(total, 1.0)
-        self.indicator.x.array[self.cell_dof] = np.ceil(np.minimum(total, 1.0))
-        self.cells = out
-        return out
+from fdfem.shapes import Disk, Pose
 
 
 # --- pure formulas ----------------------------------------------------------------------
@@ -123,8 +53,8 @@ def _setup(n: int, order: int, radius: float = 0.25, penalty: float = 1e3, time_
                                  [n, n], dmesh.CellType.triangle)
     W = compat.taylor_hood_space(msh, 2)
     V, _ = compat.collapse_sub(W, 0)      # the velocity space the fluid solver exposes
-    colour = VertexColour(msh)
     cfg = ImmersedConfig(reconstruction_order=order, penalty=penalty)
+    colour = ColourField(msh, cfg)
     forcing = ImmersedForcing(V, colour, cfg, dt=None, density=1.0, time_scale=time_scale)
     body = BodyState(Disk(radius), Pose(np.array([0.0, 0.0]), np.eye(2)), np.zeros(2), 1.0)
     forcing.mixed_space = W
