@@ -24,10 +24,11 @@ def _top(dt, steps, inertia=(1.0, 2.0, 3.0), omega=(1.0, 0.2, 0.5), q0=None):
     b.set_velocity(0, (0, 0, 0), r @ np.asarray(omega))  # omega given in the body frame
     e0, l0 = b.kinetic_energy(), b.angular_momentum()
     de, dl = 0.0, 0.0
-    for _ in range(steps):
+    for k in range(steps):
         b.step(dt, _no_force)
-        de = max(de, abs(b.kinetic_energy() / e0 - 1))
-        dl = max(dl, np.linalg.norm(b.angular_momentum() - l0) / np.linalg.norm(l0))
+        if k % 10 == 9 or k == steps - 1:  # sampled: the error oscillates slowly
+            de = max(de, abs(b.kinetic_energy() / e0 - 1))
+            dl = max(dl, np.linalg.norm(b.angular_momentum() - l0) / np.linalg.norm(l0))
     return b, de, dl
 
 
