@@ -1,0 +1,346 @@
+"""The colour function lambda of the immersed bodies, and their internal/interface cells.
+
+lambda is a DG0 field (one value per cell, eq. (2)): 0 in the fluid, 1 inside a body,
+in (0, 1) in the cells the body surface cuts.  Two rules give the cut-cell value:
+
+* ``vertex``: eq. (10), the fraction of the cell's vertices inside the body;
+* ``subcell`` (default): the fraction of the n^d equal-volume sub-simplices of the cell
+  (n = ``immersed.subcell_points`` per edge) whose centroid lies inside the body: a
+  midpoint rule for the volume fraction |K cap body| / |K|, measured in
+  ``bench/bench_colour.py`` to be the more accurate per unit of cost.
+
+Per body, only cells near its world bounding box are visited (a bucket grid of cell
+centroids, built once): a cell whose centroid is deeper than its circumradius inside
+(outside) the body is internal (skipped) without sampling; only the remaining band of
+candidate cells is sampled.  Because candidates come from the distance at the centroid,
+cells the surface cuts without containing a vertex (thin bodies) are found too: with
+``vertex`` such cells, whose vertex fraction is 0 or 1, take the sub-cell fraction.
+
+Everything is computed on owned and ghost cells alike, so lambda needs no
+communication; volumes are reduced over owned cells (``allreduce``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+from mpi4py import MPI
+
+from . import compat
+from .config import ConfigError
+from .log import get_logger
+from .shapes import Pose, Shape
+
+log = get_logger(__name__)
+
+__all__ = ["ColourField", "BodyCells", "CellIndex", "subcell_weights", "check_resolution"]
+
+
+@dataclass
+class BodyCells:
+    """The cells of one body on this rank (local indices, owned and ghost)."""
+    internal_cells: np.ndarray      # lambda == 1
+    interface_cells: np.ndarray     # 0 < lambda < 1
+    lam: np.ndarray                 # lambda of this body on interface_cells
+    name: str = ""
+
+
+def subcell_weights(n: int, dim: int) -> np.ndarray:
+    """Barycentric coordinates (n^dim, dim + 1) of the centroids of the n^dim
+    equal-volume simplices of the edgewise (Freudenthal-Kuhn) subdivision of a
+    simplex with n segments per edge.
+
+    The simplex is mapped to the ordered simplex n >= x_1 >= ... >= x_dim >= 0; the
+    Kuhn simplices a + {1 >= y_p1 >= ... >= y_pdim >= 0} of the unit cubes a that lie in
+    it are exactly those whose centroid is ordered."""
+    import itertools
+    cubes = np.array(list(itertools.product(range(n), repeat=dim)), dtype=float)
+    centres = []
+    for perm in itertools.permutations(range(dim)):
+        c = np.zeros(dim)
+        for rank, axis in enumerate(perm):
+            c[axis] = (dim - rank) / (dim + 1.0)
+        x = cubes + c
+        ordered = np.all(np.diff(x, axis=1) < 0, axis=1)
+        centres.append(x[ordered])
+    x = np.vstack(centres) / n
+    assert len(x) == n ** dim
+    lam = np.empty((len(x), dim + 1))
+    lam[:, 0] = 1.0 - x[:, 0]
+    lam[:, 1:dim] = x[:, :-1] - x[:, 1:]
+    lam[:, dim] = x[:, -1]
+    return lam
+
+
+def check_resolution(shape: Shape, cell_size: float) -> bool:
+    """False, with a warning naming the body, if the body is thinner than two cells."""
+    if shape.min_feature_size < 2.0 * cell_size:
+        log.warning(f"body '{shape.name}' is thinner than two cells: its smallest feature "
+                    f"is {shape.min_feature_size:.3g}, the cells near it are {cell_size:.3g}; "
+                    "its colour function and forcing are under-resolved")
+        return False
+    return True
+
+
+class CellIndex:
+    """Uniform bucket grid of cell centroids, for "cells whose bounding sphere meets
+    this box" queries that only touch buckets overlapping the box."""
+
+    def __init__(self, centroids: np.ndarray, radii: np.ndarray) -> None:
+        self.centroids, self.radii = centroids, radii
+        n, dim = centroids.shape
+        self.dim = dim
+        self.r_max = float(radii.max()) if n else 0.0
+        lo = centroids.min(axis=0) if n else np.zeros(dim)
+        hi = centroids.max(axis=0) if n else np.ones(dim)
+        ext = np.maximum(hi - lo, 1e-12 * max(float(np.max(hi - lo)), 1.0))
+        size = (float(np.prod(ext)) / max(n, 1)) ** (1.0 / dim) * 2.0   # ~2^d cells a bucket
+        self.nb = np.maximum(1, np.ceil(ext / size)).astype(np.int64)
+        self.origin, self.size = lo, ext / self.nb
+        ids = self._ids(np.clip(np.floor((centroids - lo) / self.size).astype(np.int64), 0,
+                                self.nb - 1))
+        self.order = np.argsort(ids, kind="stable").astype(np.int64)
+        self.offsets = np.zeros(int(np.prod(self.nb)) + 1, dtype=np.int64)
+        np.cumsum(np.bincount(ids, minlength=int(np.prod(self.nb))), out=self.offsets[1:])
+
+    def _ids(self, ijk: np.ndarray) -> np.ndarray:
+        ids = ijk[..., 0]
+        for k in range(1, self.dim):
+            ids = ids * self.nb[k] + ijk[..., k]     # the last axis varies fastest
+        return ids
+
+    def query(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Local cells whose centroid lies within its circumradius of the box [lo, hi]."""
+        if len(self.centroids) == 0:
+            return np.zeros(0, dtype=np.int64)
+        a = np.floor((lo - self.r_max - self.origin) / self.size).astype(np.int64)
+        b = np.floor((hi + self.r_max - self.origin) / self.size).astype(np.int64)
+        if np.any(b < 0) or np.any(a >= self.nb):
+            return np.zeros(0, dtype=np.int64)
+        a, b = np.clip(a, 0, self.nb - 1), np.clip(b, 0, self.nb - 1)
+        import itertools
+        # fixing all but the last axis leaves a contiguous run of buckets
+        rows = itertools.product(*[range(a[k], b[k] + 1) for k in range(self.dim - 1)])
+        parts = []
+        for row in rows:
+            first = self._ids(np.array(list(row) + [a[-1]]))
+            last = self._ids(np.array(list(row) + [b[-1]]))
+            parts.append(self.order[self.offsets[first]:self.offsets[last + 1]])
+        cells = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+        c = self.centroids[cells]
+        gap = np.linalg.norm(c - np.clip(c, lo, hi), axis=1)
+        return cells[gap <= self.radii[cells]]
+
+
+class ColourField:
+    """Colour function lambda (DG0) of all immersed bodies on a simplex mesh.
+
+    Built once per mesh (cell geometry, bucket grid, sub-cell lattice); ``update``
+    per time step.  ``lam`` and ``indicator`` are set on owned and ghost dofs, so no
+    scatter is needed after ``update``."""
+
+    mesh: Any
+    config: Any
+    comm: MPI.Comm
+    dim: int
+    num_owned: int                  # owned cells are 0 .. num_owned - 1
+    cell_vertices: np.ndarray       # (ncells, dim + 1, dim)
+    centroids: np.ndarray           # (ncells, dim)
+    volumes: np.ndarray             # |K|
+    radii: np.ndarray               # max centroid-vertex distance
+    diameters: np.ndarray           # longest edge
+    lam: Any                        # fem.Function, DG0: total colour, clipped to 1
+    indicator: Any                  # fem.Function, DG0: ceil(lam), eq. (2)
+    h_min: float                    # smallest cell diameter (global)
+    outside_tolerance: float        # how far a body may poke through the boundary
+
+    def __init__(self, mesh, config, comm: MPI.Comm | None = None) -> None:
+        import dolfinx.fem as fem
+        self.mesh, self.config = mesh, config
+        self.comm = mesh.comm if comm is None else comm
+        cellname = mesh.ufl_cell().cellname()
+        if cellname not in ("triangle", "tetrahedron"):
+            raise ConfigError(f"the colour function needs a triangle or tetrahedron mesh, "
+                              f"not {cellname}")
+        self.dim = mesh.topology.dim
+        d = self.dim
+        self.num_owned = compat.num_cells_local(mesh)
+        verts = np.asarray(compat.cell_vertex_coordinates(mesh, include_ghosts=True))[:, :, :d]
+        self.cell_vertices = np.ascontiguousarray(verts)
+        self.centroids = verts.mean(axis=1)
+        edges = verts[:, 1:, :] - verts[:, :1, :]
+        self.volumes = np.abs(np.linalg.det(edges)) / math.factorial(d) if len(verts) else np.zeros(0)
+        self.radii = np.linalg.norm(verts - self.centroids[:, None, :], axis=2).max(axis=1) \
+            if len(verts) else np.zeros(0)
+        pairs = [(i, j) for i in range(d + 1) for j in range(i + 1, d + 1)]
+        self.diameters = np.max([np.linalg.norm(verts[:, i] - verts[:, j], axis=1)
+                                 for i, j in pairs], axis=0) if len(verts) else np.zeros(0)
+        self.space = compat.dg0_space(mesh)
+        self.lam = fem.Function(self.space, name="colour")
+        self.indicator = fem.Function(self.space, name="indicator")
+        self._dofs = compat.dg0_cell_dofs(self.space)
+        own = slice(0, self.num_owned)
+        x = verts[own].reshape(-1, d)
+        big = np.finfo(float).max
+        lo = x.min(axis=0) if len(x) else np.full(d, big)
+        hi = x.max(axis=0) if len(x) else np.full(d, -big)
+        # upper-case Allreduce: the pickle-based allreduce cannot take MIN/MAX of arrays
+        self.domain_lo, self.domain_hi = np.empty(d), np.empty(d)
+        self.comm.Allreduce(np.ascontiguousarray(lo, float), self.domain_lo, op=MPI.MIN)
+        self.comm.Allreduce(np.ascontiguousarray(hi, float), self.domain_hi, op=MPI.MAX)
+        self.h_min = self.comm.allreduce(float(self.diameters[own].min()) if self.num_owned
+                                         else big, op=MPI.MIN)
+        domain_volume = self.comm.allreduce(float(self.volumes[own].sum()), op=MPI.SUM)
+        box_volume = float(np.prod(self.domain_hi - self.domain_lo))
+        # a mesh that fills its bounding box: "inside the domain" is a box test
+        self.box_domain = abs(domain_volume - box_volume) <= 1e-9 * box_volume
+        self.outside_tolerance = 0.5 * self.h_min
+        self.index = CellIndex(self.centroids, self.radii)
+        self.weights = subcell_weights(config.subcell_points, d)
+        self._tree = None
+        self._resolution_checked: set[str] = set()
+        self.cells: list[BodyCells] = []     # the last update's cells, per body
+
+    # -- per step ---------------------------------------------------------------------
+    def update(self, bodies: Sequence[tuple[Shape, Pose]] | Iterable[Any]) -> list[BodyCells]:
+        """Recompute lambda for bodies at their poses; returns each body's cells.
+
+        ``bodies`` holds (shape, pose) pairs (or objects with ``.shape`` and
+        ``.pose``).  Collective: every rank must pass the same bodies.  Raises
+        ConfigError if a body is partly outside the domain; warns once per body
+        thinner than two cells."""
+        pairs = [(b[0], b[1]) if isinstance(b, tuple) else (b.shape, b.pose) for b in bodies]
+        self._check_inside(pairs)
+        total = np.zeros(len(self.centroids))
+        result = []
+        for shape, pose in pairs:
+            cells = self._body_cells(shape, pose)
+            total[cells.internal_cells] += 1.0
+            total[cells.interface_cells] += cells.lam
+            result.append(cells)
+        self._check_resolution(pairs, result)
+        self.cells = result
+        total = np.minimum(total, 1.0)
+        self.lam.x.array[self._dofs[:len(total)]] = total
+        self.indicator.x.array[self._dofs[:len(total)]] = np.ceil(total)
+        return result
+
+    def _body_cells(self, shape: Shape, pose: Pose) -> BodyCells:
+        lo, hi = pose.world_aabb(shape)
+        cand = self.index.query(lo, hi)
+        d = shape.signed_distance(pose.to_body(self.centroids[cand]))
+        reach = self.radii[cand] + shape.sdf_tolerance
+        inside = cand[d < -reach]
+        cut = cand[np.abs(d) <= reach]
+        lam = self._cut_fraction(shape, pose, cut)
+        full = lam >= 1.0
+        part = (lam > 0.0) & ~full
+        return BodyCells(internal_cells=np.sort(np.concatenate([inside, cut[full]])),
+                         interface_cells=cut[part], lam=lam[part], name=shape.name)
+
+    def _cut_fraction(self, shape: Shape, pose: Pose, cells: np.ndarray) -> np.ndarray:
+        """lambda of one body on candidate cells (eq. (10) or sub-cell sampling)."""
+        if len(cells) == 0:
+            return np.zeros(0)
+        verts = self.cell_vertices[cells]
+        inside = shape.contains(pose.to_body(verts.reshape(-1, self.dim)))
+        lam_v = inside.reshape(len(cells), -1).mean(axis=1)          # eq. (10)
+        if self.config.colour_function == "vertex":
+            # cut cells without a vertex on the other side: sub-cell fraction
+            unsure = np.nonzero((lam_v == 0.0) | (lam_v == 1.0))[0]
+            lam = lam_v.copy()
+            if len(unsure):
+                lam[unsure] = self._sample(shape, pose, verts[unsure], self.weights)
+            return lam
+        lam = self._sample(shape, pose, verts, self.weights)
+        # a cut smaller than the sampling resolution that a vertex reveals: half a
+        # sample, so that the cell still counts as an interface cell
+        half = 0.5 / len(self.weights)
+        lam = np.where((lam == 0.0) & (lam_v > 0.0), half, lam)
+        return np.where((lam == 1.0) & (lam_v < 1.0), 1.0 - half, lam)
+
+    def _sample(self, shape: Shape, pose: Pose, verts: np.ndarray,
+                weights: np.ndarray) -> np.ndarray:
+        """Fraction of the sub-simplex centroids of each cell inside the body."""
+        s = len(weights)
+        out = np.empty(len(verts))
+        step = max(1, (1 << 20) // s)
+        for a in range(0, len(verts), step):
+            pts = np.einsum("sv,kvd->ksd", weights, verts[a:a + step]).reshape(-1, self.dim)
+            out[a:a + step] = shape.contains(pose.to_body(pts)).reshape(-1, s).mean(axis=1)
+        return out
+
+    # -- checks -----------------------------------------------------------------------
+    def _check_inside(self, pairs: list[tuple[Shape, Pose]]) -> None:
+        """ConfigError naming the first body that pokes out of the domain by more than
+        ``outside_tolerance`` (bodies touching a wall pass)."""
+        tol = self.outside_tolerance
+        unsure = []
+        for k, (shape, pose) in enumerate(pairs):
+            lo, hi = pose.world_aabb(shape)
+            if np.all(lo >= self.domain_lo - tol) and np.all(hi <= self.domain_hi + tol):
+                if self.box_domain:
+                    continue
+            unsure.append(k)
+        if not unsure:
+            return
+        pts, owner = [], []
+        for k in unsure:
+            shape, pose = pairs[k]
+            x = shape.surface_points
+            r = np.linalg.norm(x, axis=1, keepdims=True)
+            shrunk = x * np.maximum(1.0 - tol / np.maximum(r, 1e-300), 0.0)
+            pts.append(pose.to_world(shrunk))
+            owner.append(np.full(len(x), k))
+        pts, owner = np.vstack(pts), np.concatenate(owner)
+        if self.box_domain:
+            ok = np.all((pts >= self.domain_lo) & (pts <= self.domain_hi), axis=1)
+        else:
+            if self._tree is None:
+                self._tree = compat.bounding_box_tree(self.mesh)
+            p3 = np.zeros((len(pts), 3))
+            p3[:, :self.dim] = pts
+            found = compat.points_in_mesh(self.mesh, self._tree, p3).astype(np.uint8)
+            ok = np.empty_like(found)
+            self.comm.Allreduce(found, ok, op=MPI.MAX)
+            ok = ok.astype(bool)
+        if not np.all(ok):
+            i = int(np.argmin(ok))
+            shape = pairs[int(owner[i])][0]
+            raise ConfigError(f"body '{shape.name}' is partly outside the domain: its surface "
+                              f"point {np.round(pts[i], 6).tolist()} lies outside the mesh")
+
+    def _check_resolution(self, pairs: list[tuple[Shape, Pose]], cells: list[BodyCells]) -> None:
+        """Warn once per body thinner than two cells (mean diameter of its cut cells)."""
+        new = [k for k, (s, _) in enumerate(pairs) if s.name not in self._resolution_checked]
+        if not new:
+            return
+        local = np.zeros((len(new), 2))
+        for row, k in enumerate(new):
+            c = cells[k].interface_cells
+            c = c[c < self.num_owned]
+            local[row] = self.diameters[c].sum(), len(c)
+        glob = np.empty_like(local)
+        self.comm.Allreduce(local, glob, op=MPI.SUM)
+        for row, k in enumerate(new):
+            shape = pairs[k][0]
+            self._resolution_checked.add(shape.name)
+            if glob[row, 1] > 0:
+                check_resolution(shape, glob[row, 0] / glob[row, 1])
+
+    # -- totals -----------------------------------------------------------------------
+    def volume(self, cells: BodyCells) -> float:
+        """Area (2D) / volume (3D) of one body as the mesh sees it: sum lambda |K| over
+        owned cells, reduced over ranks (collective)."""
+        own_i = cells.internal_cells[cells.internal_cells < self.num_owned]
+        mask = cells.interface_cells < self.num_owned
+        local = self.volumes[own_i].sum() + np.dot(cells.lam[mask],
+                                                   self.volumes[cells.interface_cells[mask]])
+        return self.comm.allreduce(float(local), op=MPI.SUM)
+
+    def total_volume(self) -> float:
+        """sum lambda |K| of the total colour function over owned cells (collective)."""
+        lam = self.lam.x.array[self._dofs[:self.num_owned]]
+        return self.comm.allreduce(float(np.dot(lam, self.volumes[:self.num_owned])), op=MPI.SUM)
