@@ -1,0 +1,67 @@
+"""Checkpoint and restart: a restarted run continues to the results of the uninterrupted one."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fdfem.output import read_csv
+from fdfem.scene import load_scene
+from fdfem.simulation import run_scene
+
+DEMOS = Path(__file__).parents[1] / "demos"
+FLOW = ["time.scheme='coupled'", "time.dt=0.02", "time.t_end=0.4", "mesh.h=0.1",
+        "mesh.params.h_cylinder=0.02", "output.fields=false", "output.plots=false"]
+
+
+def _series(folder):
+    return read_csv(folder / "series.csv")
+
+
+def test_flow_restart_matches_uninterrupted_run(shared_tmp_path):
+    scene = load_scene(DEMOS / "dfg-2d-1.toml", FLOW)
+    full = shared_tmp_path / "full"
+    first = shared_tmp_path / "first"
+    again = shared_tmp_path / "again"
+    run_scene(scene, full, progress=False)
+    run_scene(scene, first, progress=False, checkpoint_every=10)
+    meta = json.loads((first / "checkpoint" / "meta.json").read_text())
+    assert meta["steps"] == 10 and meta["t"] == pytest.approx(0.2)
+    summary = run_scene(scene, again, progress=False, restart=first)
+    assert summary["steps"] == 20 and summary["t"] == pytest.approx(0.4)
+    a, b = _series(full), _series(again)
+    assert len(a["t"]) == len(b["t"]) == 21
+    np.testing.assert_allclose(b["Cd"], a["Cd"], rtol=1e-9)
+    np.testing.assert_allclose(b["delta_p"], a["delta_p"], rtol=1e-9)
+
+
+@pytest.mark.serial
+def test_ctrl_c_writes_final_checkpoint_and_valid_summary(tmp_path):
+    """SIGINT in the middle of a run: the folder appears with an 'interrupted' summary
+    and a checkpoint, and a restart from it finishes the run."""
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "fdfem.run", str(DEMOS / "dfg-2d-1.toml"), "--out", str(out),
+            "--quiet"] + [a for s in FLOW + ["time.t_end=400"] for a in ("--set", s)]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + 120
+    partial = tmp_path / "run.partial"
+    while time.time() < deadline and not (partial / "fields.xdmf").exists() and not partial.exists():
+        time.sleep(0.2)
+    time.sleep(8.0)   # well into the time loop
+    proc.send_signal(signal.SIGINT)
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert 0 < summary["steps"] < 20000 and np.isfinite(summary["quantities"]["Cd_mean"] if
+                                                         "Cd_mean" in summary["quantities"] else 0.0)
+    meta = json.loads((out / "checkpoint" / "meta.json").read_text())
+    assert meta["steps"] == summary["steps"]
+    scene = load_scene(DEMOS / "dfg-2d-1.toml", FLOW + [f"time.t_end={0.02 * (meta['steps'] + 3)}"])
+    done = run_scene(scene, tmp_path / "continued", progress=False, restart=out)
+    assert done["status"] == "completed" and done["steps"] == meta["steps"] + 3
