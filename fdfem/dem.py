@@ -537,10 +537,13 @@ def _vector_of_time(components: Sequence[Any], where: str):
     return lambda t: [float(np.ravel(e(origin, t))[0]) for e in exprs]
 
 
-def build_bodies(scene: Any, dim: int) -> RigidBodies:
-    """Rigid bodies of a scene: the ``[bodies]`` lattice population and every
-    ``[body.NAME]`` (spheres/disks exact; other shapes through fdfem.shapes)."""
+def build_bodies(scene: Any, dim: int, shapes: Optional[Sequence[Any]] = None) -> RigidBodies:
+    """Rigid bodies of a scene: the ``[bodies]`` lattice population, then every
+    ``[body.NAME]`` in order (spheres/disks exact; other shapes through fdfem.shapes).
+    ``shapes``: already built shapes in that same order (population first), so that
+    expensive ones (surface meshes) are not built twice; spheres/disks ignore theirs."""
     specs: list[BodySpec] = []
+    base = Path(scene.source).parent if getattr(scene, "source", "") else None
     pop = scene.bodies
     if pop.count:
         if (pop.shape == "disk") != (dim == 2):
@@ -576,10 +579,15 @@ def build_bodies(scene: Any, dim: int) -> RigidBodies:
             else:
                 m, inertia = sphere_mass_properties(cfg.radius, cfg.density)
             shape, radius = None, cfg.radius
+        elif shapes is not None:
+            shape = shapes[len(specs)]
+            m, _, inertia = shape.mass_properties(cfg.density)
         else:
             from .shapes import make_shape
-            shape = make_shape(cfg, dim, name)
+            shape = make_shape(cfg, dim, name, sdf_cells=scene.immersed.signed_distance_cells,
+                               base_dir=base)
             m, _, inertia = shape.mass_properties(cfg.density)
+        if shape is not None:
             if dim == 2:
                 inertia = np.eye(3) * float(inertia)
             radius = float(shape.bounding_radius)
