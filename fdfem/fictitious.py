@@ -14,14 +14,20 @@ interface cells.  In the finite-element setting:
 
       s = chi gamma / dt (u_ib - u^{n+1}),   chi = ceil(lambda)   (eq. (2))
 
-  ``lhs`` adds ``gamma/dt chi u.v dx`` to the implicit momentum operator and ``rhs``
-  adds ``gamma/dt chi u_ib.v dx`` to the right-hand side.  The paper's s replaces the
-  momentum balance in the forced cells by u = u_ib; the penalty does the same up to a
-  relative error ~ 1/gamma (the other momentum terms are O(1) against gamma/dt), so
-  gamma = ``immersed.penalty`` is large (default 1e3: |u - u_ib| inside bodies is a
-  fraction of a percent of U, the LU solves are unaffected).  The steady (Newton)
-  scheme has no dt: pass ``dt=None`` and a ``time_scale`` (L/U), then the rate is
-  gamma / time_scale.
+  ``lhs`` adds ``gamma/dt chi beta u.v dx`` to the implicit momentum operator and ``rhs``
+  adds ``gamma/dt chi beta u_t.v dx`` to the right-hand side, where u_ib = u_t at the
+  dofs reconstructed by eqs (3)/(4) and inside the body (beta = 1), while eq. (5) is
+  taken implicitly, u_ib = lambda u_S + (1 - lambda) u^{n+1}, i.e. beta = lambda and
+  u_t = u_S (the explicit blend with u^n needs ~1/lambda steps to act and makes the
+  force of eq. (7) depend on that lag).  The paper's s replaces the momentum balance in
+  the forced cells by u = u_ib; the penalty does the same up to a relative error
+  ~ (nu/h^2 + |grad p|/U) dt / gamma.  gamma = ``immersed.penalty``, default 1e4:
+  measured on DFG 2D-1 (docs/method.md), 1e3 leaves |u - u_ib| ~ 4 % of U inside and
+  limits Cd to ~0.2 %, 1e4 gives Cd within 0.02 %, 1e5 decouples the pressure inside
+  the body (delta_p on the surface goes wrong) with no gain in Cd.  The steady (Newton)
+  scheme has no dt: pass ``dt=None`` and a ``time_scale`` (L/U), the rate is then
+  gamma / time_scale.  The weights beta enter the matrix: solvers re-assemble it after
+  every ``update`` (the fluid solver does it every step anyway).
 * The hydrodynamic force is eq. (7), F = -rho_f sum_K s(K) |K|, i.e. the reaction of
   the forcing, integrated exactly over the forcing cells of each body, plus the rate of
   change of the momentum of the fluid inside the body (internal-fluid inertia), which
@@ -529,7 +535,8 @@ class PrescribedBody:
 
 
 def immersed_quantities(scene: typing.Any, comm: MPI.Comm = MPI.COMM_WORLD,
-                        record: typing.Callable[..., None] | None = None) -> dict[str, typing.Any]:
+                        record: typing.Callable[..., None] | None = None,
+                        steady_tol: float = 1e-6) -> dict[str, typing.Any]:
     """Run a scene whose bodies are fixed or prescribed and return its quantities.
 
     A minimal loop until the driver (``fdfem.simulation``) takes immersed bodies over:
@@ -539,7 +546,8 @@ def immersed_quantities(scene: typing.Any, comm: MPI.Comm = MPI.COMM_WORLD,
     ``series``, ``residual`` (max |u - u_ib| inside the bodies at the end), ``stats``
     (dofs reconstructed by eq. (3)/(4)/(5) and inside, all ranks), ``timings``
     (seconds: colour, reconstruction, forces, fluid), ``num_dofs`` and ``cells``.
-    ``record(sim_objects)`` is called after every step if given (tests, plots).
+    ``record(sim_objects)`` is called after every step if given (tests, plots);
+    ``steady_tol`` is the fixed-point tolerance of :func:`solve_steady_immersed`.
     """
     import time as _time
     from .colour import ColourField
@@ -589,11 +597,13 @@ def immersed_quantities(scene: typing.Any, comm: MPI.Comm = MPI.COMM_WORLD,
         states = [b.state(0.0) for b in bodies]
         colour_now(states)
         t0 = _time.perf_counter()
-        steps = solve_steady_immersed(solver, forcing, states)
+        steps = solve_steady_immersed(solver, forcing, states, tol=steady_tol)
         timings["fluid"] += _time.perf_counter() - t0
         forces_now(states)
         monitor.record(solver.t)
     else:
+        from .log import ProgressBar
+        bar = ProgressBar(scene.time.t_end, scene.name)
         for n in range(scene.num_steps):
             t_next = solver.t + float(solver.dt.value)
             states = [b.state(t_next) for b in bodies]
@@ -611,6 +621,8 @@ def immersed_quantities(scene: typing.Any, comm: MPI.Comm = MPI.COMM_WORLD,
                 record(dict(solver=solver, forcing=forcing, colour=colour, states=states,
                             mesh_data=md))
             steps += 1
+            bar.update(solver.t)
+        bar.close()
     ncells = comm.allreduce(compat.num_cells_local(mesh), op=MPI.SUM)
     stats = {k: comm.allreduce(v, op=MPI.SUM) for k, v in forcing.stats.items()}
     return dict(quantities=monitor.quantities(), series=monitor.series(), stats=stats,

@@ -40,7 +40,7 @@ Expr = str | float  # a number, or an expression of x, y, z, t (see fdfem.expres
 @dataclass
 class MeshConfig:
     builder: Literal["file", "channel_cylinder", "channel", "cavity", "box", "column",
-                     "channel_sphere", "rectangle"] = param(
+                     "channel_sphere", "rectangle", "channel_dfg3d"] = param(
         "rectangle", "gmsh geometry builder, or 'file' to read mesh.file")
     file: str = param("", "a .msh file with physical groups (builder = 'file')")
     h: float = param(0.05, "characteristic cell size", gt=0)
@@ -51,6 +51,8 @@ class MeshConfig:
 class FluidConfig:
     density: float = param(1.0, "fluid density rho", gt=0)
     viscosity: float = param(1e-3, "kinematic viscosity nu", gt=0)
+    initial_velocity: list[Expr] = param(
+        [], "velocity at t = 0: components, numbers or expressions of x,y,z; default: rest")
 
 
 @dataclass
@@ -170,7 +172,7 @@ class ImmersedConfig:
     subcell_points: int = param(4, "subcell: sample points per cell edge", ge=2, le=16)
     reconstruction_order: int = param(2, "order of the interface velocity polynomial (eqs 3-5)", ge=0, le=2)
     penalty: float = param(
-        1e3, "gamma of the forcing s = chi gamma/dt (u_ib - u) (eq. 2); |u - u_ib| ~ 1/gamma", gt=0)
+        1e4, "gamma of the forcing s = chi gamma/dt (u_ib - u) (eq. 2); |u - u_ib| ~ 1/gamma", gt=0)
     probe_spacing: float = param(
         1.0, "delta of eqs (3)-(4) in units of the interface cell size", gt=0)
     signed_distance_cells: int = param(64, "cells per axis of each body's signed-distance grid", ge=8)

@@ -1,0 +1,150 @@
+"""HFDIB cost and accuracy: IB overhead per fluid step, and error against wall time.
+
+    .venv/bin/python bench/bench_immersed.py                  # all parts
+    .venv/bin/python bench/bench_immersed.py --parts overhead
+
+Parts:
+
+* ``overhead``: one moving cylinder covering ~1000 cells (2D, demos/oscillating-cylinder.toml
+  at refine_h = 0.004) and 100 moving disks in a unit box: seconds per step of the colour
+  function, the u_ib reconstruction (eqs 3-5) and the forces (eq. 7) against the fluid
+  step (coupled BDF2, LU).  Goal: IB <= 25 % of the fluid step for one body.
+* ``accuracy``: DFG error against wall time, immersed (demos/dfg-2d-1-immersed.toml over
+  refine_h) next to body-fitted (demos/dfg-2d-1.toml over h_cylinder).  The steady 2D-1
+  case stands in for 2D-2 here (a 2D-2 level costs minutes to hours on the shared
+  machine); the 2D-2 figures measured once are in docs/method.md.
+
+Writes ``bench/out/immersed.csv`` (and ``immersed.png``); the load average is recorded
+with each row because the machine is shared.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+from pathlib import Path
+
+from mpi4py import MPI
+
+from fdfem.fictitious import immersed_quantities
+from fdfem.reference import benchmarks
+from fdfem.scene import load_scene, scene_from_dict
+
+HERE = Path(__file__).resolve().parent
+DEMOS = HERE.parent / "demos"
+
+
+def _many_disks(n_side: int = 10, radius: float = 0.02, steps: int = 10) -> dict:
+    """A unit box with n_side^2 disks drifting to the right (colour rebuilt every step)."""
+    bodies = {}
+    for i in range(n_side):
+        for j in range(n_side):
+            bodies[f"d{i}_{j}"] = dict(shape="disk", radius=radius, motion="prescribed",
+                                       position=[(i + 0.5) / n_side, (j + 0.5) / n_side],
+                                       prescribed_velocity=[0.05, 0.0])
+    return dict(name="bench-100-disks", mesh=dict(builder="rectangle", h=0.02),
+                fluid=dict(viscosity=1e-3), flow=dict(velocity=0.1, length=2 * radius),
+                boundaries=dict(left=dict(type="inflow", velocity=[0.1, 0.0]),
+                                right=dict(type="outflow"),
+                                bottom=dict(type="moving_wall", velocity=[0.1, 0.0]),
+                                top=dict(type="moving_wall", velocity=[0.1, 0.0])),
+                time=dict(scheme="coupled", dt=0.01, t_end=steps * 0.01),
+                body=bodies, immersed=dict(reconstruction_order=2))
+
+
+def overhead() -> list[dict]:
+    rows = []
+    cases = [("1 body (~1000 cells)", load_scene(DEMOS / "oscillating-cylinder.toml",
+                                                  ["mesh.params.refine_h=0.004", "time.t_end=0.1"])),
+             ("100 bodies", scene_from_dict(_many_disks()))]
+    for label, scene in cases:
+        load = os.getloadavg()[0]
+        covered = []
+
+        def count(obj):
+            if not covered:
+                c = obj["colour"].cells
+                n = sum(len(b.internal_cells[b.internal_cells < obj["colour"].num_owned])
+                        + len(b.interface_cells[b.interface_cells < obj["colour"].num_owned])
+                        for b in c)
+                covered.append(MPI.COMM_WORLD.allreduce(n, op=MPI.SUM))
+
+        r = immersed_quantities(scene, record=count)
+        t = r["timings"]
+        steps = r["steps"]
+        ib = (t["colour"] + t["reconstruction"] + t["forces"]) / steps
+        fluid = t["fluid"] / steps
+        rows.append(dict(part="overhead", case=label, cells_covered=covered[0], dofs=r["num_dofs"],
+                         ranks=MPI.COMM_WORLD.size, colour_s=t["colour"] / steps,
+                         reconstruction_s=t["reconstruction"] / steps, forces_s=t["forces"] / steps,
+                         fluid_s=fluid, ib_fraction=ib / fluid, load=load))
+    return rows
+
+
+def accuracy(levels: list[float]) -> list[dict]:
+    ref = benchmarks()["dfg_cylinder"]["2D-1"]["refined"]["Cd"]
+    rows = []
+    for h in levels:
+        for method in ("immersed", "bodyfitted"):
+            load = os.getloadavg()[0]
+            t0 = time.perf_counter()
+            if method == "immersed":
+                r = immersed_quantities(load_scene(DEMOS / "dfg-2d-1-immersed.toml",
+                                                   [f"mesh.params.refine_h={h}"]))
+                cd, dofs = r["quantities"]["Cd"], r["num_dofs"]
+            else:
+                from fdfem.simulation import Simulation
+                s = Simulation(load_scene(DEMOS / "dfg-2d-1.toml",
+                                          [f"mesh.params.h_cylinder={h}"])).run(progress=False)
+                cd, dofs = s["quantities"]["Cd"], s["dofs"]
+            wall = time.perf_counter() - t0
+            rows.append(dict(part="accuracy", case=f"DFG 2D-1 {method} h={h}", dofs=dofs,
+                             ranks=MPI.COMM_WORLD.size, Cd=cd, Cd_error=cd / ref - 1,
+                             wall_s=wall, load=load))
+    return rows
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    acc = [r for r in rows if r["part"] == "accuracy"]
+    if not acc:
+        return
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for method, marker in (("immersed", "o-"), ("bodyfitted", "s-")):
+        sel = [r for r in acc if method in r["case"]]
+        ax.loglog([r["wall_s"] for r in sel], [abs(r["Cd_error"]) for r in sel], marker, label=method)
+    ax.set_xlabel("wall time [s]"), ax.set_ylabel("|Cd error| (DFG 2D-1)"), ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--parts", nargs="+", default=["overhead", "accuracy"],
+                    choices=["overhead", "accuracy"])
+    ap.add_argument("--levels", type=float, nargs="+", default=[0.01, 0.005, 0.0025])
+    ap.add_argument("--out", default=str(HERE / "out"))
+    args = ap.parse_args()
+    rows = []
+    if "overhead" in args.parts:
+        rows += overhead()
+    if "accuracy" in args.parts:
+        rows += accuracy(args.levels)
+    if MPI.COMM_WORLD.rank == 0:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        keys = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("part", "case"), k))
+        with open(out / "immersed.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            w.writerows(rows)
+        plot(rows, out / "immersed.png")
+        for r in rows:
+            print(r)
+
+
+if __name__ == "__main__":
+    main()

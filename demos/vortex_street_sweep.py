@@ -1,0 +1,102 @@
+"""Von Karman vortex street against Re: immersed vs body-fitted vs Roshko / Williamson.
+
+The paper's Fig. 2 (sec. 3.1): St and mean drag of an unconfined cylinder for
+Re = 100 ... 1000, computed with the cylinder immersed (``demos/vortex-street.toml``,
+HFDIB) and in the mesh (``demos/vortex-street-bodyfitted.toml``), against the Roshko
+(1954) and Williamson (1988) correlations (``fdfem.reference``).  Writes
+``OUT/vortex_street.csv`` (Re, method, St, Cd_mean, periods, dofs, wall) and
+``OUT/vortex_street.png``.
+
+    mpirun -n 2 .venv/bin/python demos/vortex_street_sweep.py --out results/vortex-street
+    .venv/bin/python demos/vortex_street_sweep.py --re 100 --set time.t_end=40 --set analysis.start=25
+
+Each run is a full unsteady simulation (minutes); run it once in the background.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import time
+from pathlib import Path
+
+from mpi4py import MPI
+
+from fdfem.fictitious import immersed_quantities
+from fdfem.log import get_logger
+from fdfem.reference import strouhal_roshko, strouhal_williamson
+from fdfem.scene import load_scene
+from fdfem.simulation import Simulation
+
+HERE = Path(__file__).resolve().parent
+log = get_logger("fdfem.sweep")
+
+
+def run_one(re: float, method: str, sets: list[str]) -> dict:
+    """St, Cd_mean of one run; ``method`` is 'immersed' or 'bodyfitted'."""
+    name = "vortex-street.toml" if method == "immersed" else "vortex-street-bodyfitted.toml"
+    scene = load_scene(HERE / name, [f"flow.reynolds={re}"] + sets)
+    t0 = time.perf_counter()
+    if method == "immersed":
+        r = immersed_quantities(scene)
+        q, dofs = r["quantities"], r["num_dofs"]
+    else:
+        summary = Simulation(scene).run(progress=False)
+        q, dofs = summary["quantities"], summary["dofs"]
+    wall = time.perf_counter() - t0
+    row = dict(Re=re, method=method, St=q.get("St", math.nan), Cd_mean=q.get("Cd_mean", math.nan),
+               periods=q.get("periods", 0.0), dofs=dofs, wall=round(wall, 1),
+               ranks=MPI.COMM_WORLD.size)
+    log.info("Re %g %s: St %.4f Cd_mean %.4f (%d periods, %d dofs, %.0f s)", re, method,
+             row["St"], row["Cd_mean"], row["periods"], dofs, wall)
+    return row
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    re = np.linspace(50, 1000, 200)
+    a1.plot(re[re < 180], [strouhal_williamson(r) for r in re[re < 180]], "k--", label="Williamson 1988")
+    a1.plot(re, [strouhal_roshko(r) for r in re], "k:", label="Roshko 1954")
+    for method, marker in (("immersed", "o"), ("bodyfitted", "s")):
+        sel = [r for r in rows if r["method"] == method]
+        a1.plot([r["Re"] for r in sel], [r["St"] for r in sel], marker, label=method)
+        a2.plot([r["Re"] for r in sel], [r["Cd_mean"] for r in sel], marker, label=method)
+    a1.set_xlabel("Re"), a1.set_ylabel("St"), a1.legend()
+    a2.set_xlabel("Re"), a2.set_ylabel("mean Cd"), a2.legend()
+    a1.set_xscale("log"), a2.set_xscale("log")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--re", type=float, nargs="+", default=[100, 200, 300, 500, 1000])
+    ap.add_argument("--methods", nargs="+", default=["immersed", "bodyfitted"],
+                    choices=["immersed", "bodyfitted"])
+    ap.add_argument("--set", action="append", default=[], help="scene override, both scenes")
+    ap.add_argument("--out", default="results/vortex-street")
+    args = ap.parse_args()
+    out = Path(args.out)
+    rows = []
+    for re in args.re:
+        for method in args.methods:
+            rows.append(run_one(re, method, args.set))
+            if MPI.COMM_WORLD.rank == 0:          # write as we go: runs are long
+                out.mkdir(parents=True, exist_ok=True)
+                with open(out / "vortex_street.csv", "w", newline="") as f:
+                    w = csv.DictWriter(f, fieldnames=list(rows[0]) + ["St_roshko", "St_williamson"])
+                    w.writeheader()
+                    for r in rows:
+                        w.writerow(dict(r, St_roshko=round(strouhal_roshko(r["Re"]), 5),
+                                        St_williamson=round(strouhal_williamson(r["Re"]), 5)
+                                        if r["Re"] < 180 else ""))
+    if MPI.COMM_WORLD.rank == 0:
+        plot(rows, out / "vortex_street.png")
+
+
+if __name__ == "__main__":
+    main()
