@@ -307,3 +307,25 @@ def boundary_facet_cell(mesh, facets) -> np.ndarray:
 
 
 __all__ += ["boundary_facet_cell"]
+
+
+def sub_space_map(parent, i: int, space) -> np.ndarray:
+    """For each (unrolled) local dof of ``space`` -- a fresh space with the same element as
+    ``parent.sub(i)`` -- the index of the same dof in ``parent``.
+
+    dolfinx 0.5.2's ``parent.sub(i).collapse()`` loses the dof transformations of
+    elements that need them (P3 and up on gmsh meshes): functions in the collapsed space
+    are wrong there.  A fresh space plus this map avoids the collapse.
+    """
+    mesh = parent.mesh
+    tdim = mesh.topology.dim
+    imap = mesh.topology.index_map(tdim)
+    ncells = imap.size_local + imap.num_ghosts
+    bs = space.dofmap.index_map_bs
+    sub = parent.sub(i).dofmap.list.array.reshape(ncells, -1)
+    own = space.dofmap.list.array.reshape(ncells, -1)
+    unrolled = (own[:, :, None] * bs + np.arange(bs)).reshape(ncells, -1)
+    out = np.empty((space.dofmap.index_map.size_local + space.dofmap.index_map.num_ghosts) * bs,
+                   dtype=np.int32)
+    out[unrolled.ravel()] = sub.ravel()
+    return out

@@ -294,6 +294,18 @@ class FluidSolver:
                 raise ConfigError(msg)
             log.warning("%s (coupled scheme: continuing)", msg)
 
+    def _set_initial_velocity(self) -> None:
+        """u = u_n = u_nn = ``fluid.initial_velocity`` at t = 0 (rest if not given)."""
+        comps = self.scene.fluid.initial_velocity
+        if not comps:
+            return
+        expr = vector_expression(comps, self.mesh.geometry.dim, "fluid.initial_velocity")
+        expr.t = 0.0
+        self.u.interpolate(expr)
+        self.u.x.scatter_forward()
+        self.u_n.x.array[:] = self.u.x.array
+        self.u_nn.x.array[:] = self.u.x.array
+
     def _normalise_pressure(self) -> None:
         """Zero mean pressure (only when no outflow fixes its level)."""
         if self.boundaries.has_outflow:
@@ -381,15 +393,18 @@ class CoupledSolver(FluidSolver):
                  forcing: Forcing | None = None) -> None:
         super().__init__(mesh, scene, forcing)
         self.W = compat.taylor_hood_space(mesh, self.degree)
-        self.V, self._v_dofs = compat.collapse_sub(self.W, 0)
-        self.Q, self._q_dofs = compat.collapse_sub(self.W, 1)
-        self._v_dofs = np.asarray(self._v_dofs, dtype=np.int32)
-        self._q_dofs = np.asarray(self._q_dofs, dtype=np.int32)
+        # fresh V and Q with maps into W (collapsed P3 spaces are broken in 0.5.2)
+        self.V = compat.vector_space(mesh, self.degree)
+        self.Q = compat.scalar_space(mesh, self.degree - 1)
+        self._v_dofs = compat.sub_space_map(self.W, 0, self.V)
+        self._q_dofs = compat.sub_space_map(self.W, 1, self.Q)
         self.w = fem.Function(self.W)
         self.u = fem.Function(self.V, name="velocity")
         self.p = fem.Function(self.Q, name="pressure")
         self.u_n = fem.Function(self.V)
         self.u_nn = fem.Function(self.V)
+        self._set_initial_velocity()
+        self.w.x.array[self._v_dofs] = self.u.x.array
         self.boundaries = BoundarySet(mesh, facet_tags, groups, scene, self.V, self.W.sub(0))
         self.bcs = list(self.boundaries.bcs)
         if not self.boundaries.has_outflow:
@@ -570,6 +585,7 @@ class ProjectionSolver(FluidSolver):
         self.u_nn = fem.Function(self.V)
         self.u_tent = fem.Function(self.V)
         self.phi = fem.Function(self.Q)
+        self._set_initial_velocity()
         self.boundaries = BoundarySet(mesh, facet_tags, groups, scene, self.V)
         self.bcs = self.boundaries.bcs
         fdim = mesh.topology.dim - 1

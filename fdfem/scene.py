@@ -40,7 +40,7 @@ Expr = str | float  # a number, or an expression of x, y, z, t (see fdfem.expres
 @dataclass
 class MeshConfig:
     builder: Literal["file", "channel_cylinder", "channel", "cavity", "box", "column",
-                     "channel_sphere", "rectangle"] = param(
+                     "channel_sphere", "rectangle", "channel_dfg3d"] = param(
         "rectangle", "gmsh geometry builder, or 'file' to read mesh.file")
     file: str = param("", "a .msh file with physical groups (builder = 'file')")
     h: float = param(0.05, "characteristic cell size", gt=0)
@@ -51,6 +51,8 @@ class MeshConfig:
 class FluidConfig:
     density: float = param(1.0, "fluid density rho", gt=0)
     viscosity: float = param(1e-3, "kinematic viscosity nu", gt=0)
+    initial_velocity: list[Expr] = param(
+        [], "velocity at t = 0: components, numbers or expressions of x,y,z; default: rest")
 
 
 @dataclass
