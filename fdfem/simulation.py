@@ -300,6 +300,7 @@ def run_scene(scene: Scene, out: Path | str | None = None, *, overwrite: bool = 
         if folder is not None:
             comm.barrier()
             folder.commit()
+            comm.barrier()      # every rank returns only when the folder is in place
     except BaseException:
         if folder is not None:
             folder.abort()
