@@ -47,7 +47,7 @@ class ImmersedBodies:
         sdf = scene.immersed.signed_distance_cells
         self.names = [n for n, _ in configs]
         self.shapes = [make_shape(cfg, dim, name, sdf_cells=sdf, base_dir=base) for name, cfg in configs]
-        self.rigid = build_bodies(scene, dim)
+        self.rigid = build_bodies(scene, dim, shapes=self.shapes)
         if self.rigid.names != self.names:
             raise RuntimeError("body order differs between shapes and rigid bodies")
         self.volumes = np.array([s.mass_properties(1.0)[0] for s in self.shapes])
@@ -181,8 +181,9 @@ class ImmersedBodies:
         if len(self.names) == 1:
             r = self.rigid
             for k, ax in enumerate("xyz"[:self.dim]):
-                out[f"body_x_{ax}"] = float(r.position[0, k])
-                out[f"body_v_{ax}"] = float(r.velocity[0, k])
+                out[f"body_{ax}"] = float(r.position[0, k])
+            for k, ax in enumerate("xyz"[:self.dim]):
+                out[f"body_v{ax}"] = float(r.velocity[0, k])
             if self.dim == 2:
                 out["body_omega_z"] = float(r.omega[0, 2])
             else:
