@@ -568,14 +568,16 @@ def immersed_quantities(scene: typing.Any, comm: MPI.Comm = MPI.COMM_WORLD,
     names = [b.name for b in bodies]
     colour = ColourField(mesh, scene.immersed)
     steady = scene.time.scheme == "steady"
-    k = scene.numerics.velocity_degree
-    # a velocity space numbered like the solver's (the forcing checks, else interpolates)
-    V = (compat.vector_space(mesh, k) if scene.time.scheme == "projection"
-         else compat.collapse_sub(compat.taylor_hood_space(mesh, k), 0)[0])
-    dt = None if steady else fem.Constant(mesh, compat.ScalarType(scene.time.dt))
-    forcing = ImmersedForcing(V, colour, scene.immersed, dt, scene.fluid.density,
-                              time_scale=scene.flow.length / scene.flow.velocity)
-    solver = make_fluid_solver(mesh, md.facet_tags, md.groups, scene, forcing=forcing)
+    made: list[ImmersedForcing] = []
+
+    def factory(solver):            # built on the solver's own V and dt (one dof numbering)
+        made.append(ImmersedForcing(solver.V, colour, scene.immersed,
+                                    None if steady else solver.dt, scene.fluid.density,
+                                    time_scale=scene.flow.length / scene.flow.velocity))
+        return made[0]
+
+    solver = make_fluid_solver(mesh, md.facet_tags, md.groups, scene, forcing=factory)
+    forcing = made[0]
     forces: dict[str, np.ndarray] = {n: np.zeros(dim) for n in names}
     monitor = FlowMonitor(solver, scene, md.facet_tags, md.groups,
                           body_forces=lambda name: forces[name])

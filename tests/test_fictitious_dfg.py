@@ -46,3 +46,44 @@ def test_dfg_2d_2_immersed_strouhal():
     q, ref = r["quantities"], _dfg("2D-2")
     assert abs(q["St"] / ref["St"] - 1) < 0.01, q["St"]
     assert abs(q["Cd_max"] / ref["Cd_max"] - 1) < 0.03, q["Cd_max"]
+
+
+def test_eq7_force_equals_momentum_residual_force():
+    """eq. (7) (reaction of the penalty forcing) against the residual ("volume") force
+    -rho R(u, p; w_e), w_e = e on every dof of the forcing cells: for the monolithic
+    scheme they agree to solver precision, so eq. (7) is the default (cheaper)."""
+    import numpy as np
+    import ufl
+    from dolfinx import fem
+    from mpi4py import MPI
+
+    from fdfem import compat
+    scene = load_scene(DEMOS / "dfg-2d-1-immersed.toml",
+                       ["mesh.params.refine_h=0.02", "time.scheme=coupled", "time.dt=0.02",
+                        "time.t_end=0.04"])
+    pairs = []
+
+    def record(obj):
+        solver, forcing = obj["solver"], obj["forcing"]
+        (F, _T), = forcing.hydrodynamic_forces(solver.u, obj["states"])
+        forcing.reset_inertia()
+        V = solver.V
+        bs = V.dofmap.index_map_bs
+        cells = obj["colour"].cells[0]
+        nodes = np.unique(forcing.cell_nodes[np.concatenate([cells.internal_cells,
+                                                             cells.interface_cells])])
+        resid = []
+        for k in range(2):
+            w = fem.Function(V)
+            w.x.array.reshape(-1, bs)[nodes, k] = 1.0
+            compat.ghost_update_add(w.vector)             # a node set by any rank
+            own = V.dofmap.index_map.size_local * bs
+            w.x.array[:own] = np.minimum(w.x.array[:own], 1.0)
+            compat.ghost_update_forward(w.vector)
+            r = fem.assemble_scalar(fem.form(solver.momentum_residual(w)))
+            resid.append(-scene.fluid.density * MPI.COMM_WORLD.allreduce(r, op=MPI.SUM))
+        pairs.append((np.asarray(F), np.asarray(resid)))
+
+    immersed_quantities(scene, record=record)
+    for F, R in pairs:
+        assert np.allclose(F, R, rtol=1e-6, atol=1e-9 * abs(F[0])), (F, R)
