@@ -268,7 +268,7 @@ class ColourField:
         out = np.empty(len(verts))
         step = max(1, (1 << 20) // s)
         for a in range(0, len(verts), step):
-            pts = np.einsum("sv,kvd->ksd", weights, verts[a:a + step]).reshape(-1, self.dim)
+            pts = np.matmul(weights, verts[a:a + step]).reshape(-1, self.dim)   # (k, s, d)
             out[a:a + step] = shape.contains(pose.to_body(pts)).reshape(-1, s).mean(axis=1)
         return out
 

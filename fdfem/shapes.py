@@ -671,21 +671,12 @@ class MeshShape(Shape):
         return (crossings % 2 == 1).reshape(nx, ny, nz)
 
     def signed_distance(self, x):
+        from scipy.ndimage import map_coordinates
         x = _points(x, 3)
         u = (x - self.grid_origin) / self.grid_h
         n = np.array(self.grid_shape) - 1
         out = np.any((u < 0) | (u > n), axis=1)
-        i0 = np.clip(np.floor(u).astype(np.int64), 0, n - 1)
-        w = np.clip(u - i0, 0.0, 1.0)
-        g = self.grid
-        d = np.zeros(len(x))
-        for di in (0, 1):
-            wx = w[:, 0] if di else 1 - w[:, 0]
-            for dj in (0, 1):
-                wy = w[:, 1] if dj else 1 - w[:, 1]
-                for dk in (0, 1):
-                    wz = w[:, 2] if dk else 1 - w[:, 2]
-                    d += wx * wy * wz * g[i0[:, 0] + di, i0[:, 1] + dj, i0[:, 2] + dk]
+        d = map_coordinates(self.grid, u.T, order=1, mode="nearest", prefilter=False)  # trilinear
         if np.any(out):
             lo, hi = self.aabb
             q = np.maximum(np.maximum(lo - x[out], x[out] - hi), 0.0)
