@@ -26,7 +26,8 @@ from .config import ConfigError
 
 __all__ = ["save_checkpoint", "load_checkpoint", "object_state", "restore_object_state"]
 
-SCALARS = ("t", "step_count", "time", "steps_taken", "num_contacts", "rebuilds", "_placed")
+SCALARS = ("t", "k", "wall", "step_count", "time", "steps_taken", "num_contacts", "rebuilds",
+           "_placed")
 
 
 def object_state(obj: Any, prefix: str) -> dict[str, np.ndarray]:

@@ -606,6 +606,90 @@ def build_bodies(scene: Any, dim: int, shapes: Optional[Sequence[Any]] = None) -
     return RigidBodies(dim, specs)
 
 
+class DemScene:
+    """A DEM-only scene (no mesh) as a stepper: ``step()`` advances one outer step
+    ``time.dt`` (sub-cycled at the DEM step), so that the driver can show progress, write
+    checkpoints and stop cleanly.  State for checkpoints: ``system``, ``bodies`` and this
+    object's counters ``t``, ``k``, ``wall``."""
+
+    def __init__(self, scene: Any) -> None:
+        self.scene = scene
+        self.dim = dim = scene_dimension(scene)
+        self.bodies = bodies = build_bodies(scene, dim)
+        walls = []
+        if scene.dem.box:
+            lower, upper = scene.dem.box
+            if len(lower) < dim or len(upper) < dim or any(u <= l for l, u in zip(lower[:dim], upper[:dim])):
+                raise ConfigError(f"dem.box = {scene.dem.box!r} must be [[lower], [upper]] with lower < upper")
+            walls = box_walls(lower, upper, dim)
+            inside = np.all((bodies.position[:, :dim] - bodies.radius[:, None] >= np.asarray(lower[:dim]) - 1e-12)
+                            & (bodies.position[:, :dim] + bodies.radius[:, None] <= np.asarray(upper[:dim]) + 1e-12), axis=1)
+            if not inside.all():
+                raise ConfigError(f"body '{bodies.names[int(np.flatnonzero(~inside)[0])]}' is not inside dem.box")
+        model = ContactModel.from_config(scene.contact)
+        self.system = DemSystem(bodies, model, walls, scene.gravity, dt=scene.dem.dt,
+                                t_end=scene.time.t_end)
+        log.info(f"DEM: {bodies.n} bodies ({dim}D), t_c = {self.system.contact_duration:.4g} s, "
+                 f"dt = {self.system.dt:.4g} s, {math.ceil(scene.time.t_end / self.system.dt)} steps")
+        self.up = dim - 1
+        self.t, self.k, self.wall = 0.0, 0, 0.0
+        self.rows = np.array([self._row()])
+
+    def _row(self) -> tuple:
+        return (self.t, self.system.kinetic_energy(), float(self.bodies.position[:, self.up].mean()),
+                self.system.num_contacts)
+
+    @property
+    def done(self) -> bool:
+        return self.t >= self.scene.time.t_end * (1 - 1e-12)
+
+    def step(self) -> None:
+        """One outer step (the last one shortened to end at t_end)."""
+        h = min(self.scene.time.dt, self.scene.time.t_end - self.t)
+        t0 = time.perf_counter()
+        self.system.advance(h)
+        self.wall += time.perf_counter() - t0
+        self.t += h
+        self.k += 1
+        if self.k % self.scene.output.series_every == 0 or self.done:
+            self.rows = np.vstack([self.rows, self._row()])
+        if not np.all(np.isfinite(self.bodies.position)):
+            raise FloatingPointError(f"DEM state is not finite at t = {self.t:.4g} s")
+
+    def write(self, out: Path) -> None:
+        """``dem_series.csv`` (t, kinetic energy, mean height, contacts) and ``bodies.csv``."""
+        bodies = self.bodies
+        with open(out / "dem_series.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["t", "kinetic_energy", "mean_z", "contacts"])
+            w.writerows([[f"{r[0]:.9g}", f"{r[1]:.9g}", f"{r[2]:.9g}", int(r[3])] for r in self.rows])
+        q = bodies.shape_orientation()
+        with open(out / "bodies.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["name", "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz",
+                        "wx", "wy", "wz"])
+            for i in range(bodies.n):
+                w.writerow([bodies.names[i]] + [f"{v:.9g}" for v in
+                           (*bodies.position[i], *bodies.velocity[i], *q[i], *bodies.omega[i])])
+
+    def quantities(self) -> dict:
+        system, bodies = self.system, self.bodies
+        steps = system.steps_taken
+        return {
+            "kinetic_energy": system.kinetic_energy(),
+            "mean_z": float(bodies.position[:, self.up].mean()),
+            "particle_steps_per_s": bodies.n * steps / self.wall if self.wall > 0 else float("nan"),
+            "num_bodies": bodies.n,
+            "dem_dt": system.dt,
+            "contact_duration": system.contact_duration,
+            "dem_steps": steps,
+            "contacts": system.num_contacts,
+            "neighbour_rebuilds": system.rebuilds,
+            "wall_time_s": self.wall,
+            "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        }
+
+
 def run_dem_scene(scene: Any, out_dir: str | Path) -> dict:
     """Run a DEM-only scene to ``time.t_end`` (outer step ``time.dt``, sub-cycled) and
     write ``bodies.csv`` and ``dem_series.csv`` into ``out_dir``; returns the quantities
@@ -613,61 +697,8 @@ def run_dem_scene(scene: Any, out_dir: str | Path) -> dict:
     num_bodies, dem_dt, contact_duration (and a few more)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    dim = scene_dimension(scene)
-    bodies = build_bodies(scene, dim)
-    walls = []
-    if scene.dem.box:
-        lower, upper = scene.dem.box
-        if len(lower) < dim or len(upper) < dim or any(u <= l for l, u in zip(lower[:dim], upper[:dim])):
-            raise ConfigError(f"dem.box = {scene.dem.box!r} must be [[lower], [upper]] with lower < upper")
-        walls = box_walls(lower, upper, dim)
-        inside = np.all((bodies.position[:, :dim] - bodies.radius[:, None] >= np.asarray(lower[:dim]) - 1e-12)
-                        & (bodies.position[:, :dim] + bodies.radius[:, None] <= np.asarray(upper[:dim]) + 1e-12), axis=1)
-        if not inside.all():
-            raise ConfigError(f"body '{bodies.names[int(np.flatnonzero(~inside)[0])]}' is not inside dem.box")
-    model = ContactModel.from_config(scene.contact)
-    system = DemSystem(bodies, model, walls, scene.gravity, dt=scene.dem.dt, t_end=scene.time.t_end)
-    log.info(f"DEM: {bodies.n} bodies ({dim}D), t_c = {system.contact_duration:.4g} s, "
-             f"dt = {system.dt:.4g} s, {math.ceil(scene.time.t_end / system.dt)} steps")
-    up = dim - 1
-    rows = [(0.0, system.kinetic_energy(), float(bodies.position[:, up].mean()), system.num_contacts)]
-    t, k, wall = 0.0, 0, 0.0
-    every = scene.output.series_every
-    while t < scene.time.t_end * (1 - 1e-12):
-        h = min(scene.time.dt, scene.time.t_end - t)
-        t0 = time.perf_counter()
-        system.advance(h)
-        wall += time.perf_counter() - t0
-        t += h
-        k += 1
-        if k % every == 0 or t >= scene.time.t_end * (1 - 1e-12):
-            rows.append((t, system.kinetic_energy(), float(bodies.position[:, up].mean()),
-                         system.num_contacts))
-        if not np.all(np.isfinite(bodies.position)):
-            raise FloatingPointError(f"DEM state is not finite at t = {t:.4g} s")
-    with open(out / "dem_series.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t", "kinetic_energy", "mean_z", "contacts"])
-        w.writerows([[f"{r[0]:.9g}", f"{r[1]:.9g}", f"{r[2]:.9g}", r[3]] for r in rows])
-    q = bodies.shape_orientation()
-    with open(out / "bodies.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["name", "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz",
-                    "wx", "wy", "wz"])
-        for i in range(bodies.n):
-            w.writerow([bodies.names[i]] + [f"{v:.9g}" for v in
-                       (*bodies.position[i], *bodies.velocity[i], *q[i], *bodies.omega[i])])
-    steps = system.steps_taken
-    return {
-        "kinetic_energy": system.kinetic_energy(),
-        "mean_z": float(bodies.position[:, up].mean()),
-        "particle_steps_per_s": bodies.n * steps / wall if wall > 0 else float("nan"),
-        "num_bodies": bodies.n,
-        "dem_dt": system.dt,
-        "contact_duration": system.contact_duration,
-        "dem_steps": steps,
-        "contacts": system.num_contacts,
-        "neighbour_rebuilds": system.rebuilds,
-        "wall_time_s": wall,
-        "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-    }
+    run = DemScene(scene)
+    while not run.done:
+        run.step()
+    run.write(out)
+    return run.quantities()

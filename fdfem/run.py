@@ -81,6 +81,10 @@ def main(argv: list[str] | None = None) -> int:
         if comm_rank() == 0:
             print(f"fdfem: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:   # before the time loop (which stops cleanly by itself)
+        if comm_rank() == 0:
+            print("fdfem: interrupted before the run started; nothing written", file=sys.stderr)
+        return 130
     if comm_rank() == 0:
         q = ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
                       for k, v in summary["quantities"].items())

@@ -33,7 +33,98 @@ log = get_logger(__name__)
 __all__ = ["Simulation", "run_scene"]
 
 
-class Simulation:
+class _SteppedRun:
+    """The loop every run shares: steps with a progress bar, checkpoints every N steps,
+    Ctrl-C/SIGTERM ending all ranks at the same step with a final checkpoint.
+
+    Subclasses provide ``scene``, ``comm``, ``steps_done``, ``time`` (simulated time),
+    ``_advance()`` (one step), ``_record()``, ``_state_objects()``, ``_meta()`` /
+    ``_restore_meta(meta)`` and may override ``_begin``/``_end``/``_after_step``."""
+
+    scene: Scene
+    comm: MPI.Comm
+    steps_done: int
+    status: str
+
+    @property
+    def num_steps(self) -> int:
+        return self.scene.num_steps
+
+    def checkpoint(self, folder: Path) -> None:
+        """Write the complete state into ``folder`` (collective)."""
+        from .checkpoint import save_checkpoint
+        meta = {"scene": self.scene.name, "t": self.time, "steps": self.steps_done, **self._meta()}
+        objects = {**self._state_objects(), "run": _Counters(self)}
+        save_checkpoint(folder, self.comm, objects, meta)
+
+    def restore(self, folder: Path) -> None:
+        """Continue from a checkpoint written by :meth:`checkpoint` (same scene and ranks)."""
+        from .checkpoint import load_checkpoint, restore_object_state
+        state, meta = load_checkpoint(folder, self.comm)
+        if meta.get("scene") != self.scene.name:
+            raise ConfigError(f"checkpoint '{folder}' is of scene '{meta.get('scene')}', "
+                              f"not '{self.scene.name}'")
+        counters = _Counters(self)
+        for prefix, obj in {**self._state_objects(), "run": counters}.items():
+            if obj is not None:
+                restore_object_state(obj, prefix, state)
+        counters.apply(self)
+        self._restore_meta(meta)
+        log.info("restarted from %s at t = %.6g (step %d)", folder, self.time, self.steps_done)
+
+    def run(self, folder: Path | None = None, progress: bool = True,
+            checkpoint_every: int = 0) -> dict[str, Any]:
+        """Run to the end, writing into ``folder`` (if given); return the summary.  Ctrl-C
+        ends the loop cleanly: a final checkpoint is written (with a folder) and the
+        summary says ``"status": "interrupted"``."""
+        wall0 = time.perf_counter()
+        self._begin(folder)
+        stop = _StopRequest()
+        try:
+            self._loop(folder, progress, checkpoint_every, stop)
+            self.status = "completed"
+        except KeyboardInterrupt:
+            self.status = "interrupted"
+            log.warning("interrupted at t = %.6g; writing a final checkpoint and the summary",
+                        self.time)
+            if folder is not None:
+                self.checkpoint(folder / "checkpoint")
+        finally:
+            stop.release()
+        self._end(folder)
+        return self._summary(time.perf_counter() - wall0)
+
+    def _loop(self, folder, progress: bool, checkpoint_every: int, stop: "_StopRequest") -> None:
+        bar = ProgressBar(self.scene.time.t_end, self.scene.name, enabled=progress)
+        if self.steps_done == 0:
+            self._record()
+        while self.steps_done < self.num_steps:
+            self._advance()
+            self.steps_done += 1
+            last = self.steps_done == self.num_steps
+            if self.steps_done % self.scene.output.series_every == 0 or last:
+                self._record()
+            self._after_step(folder)
+            if folder is not None and checkpoint_every and \
+                    self.steps_done % checkpoint_every == 0 and not last:
+                self.checkpoint(folder / "checkpoint")
+            bar.update(self.time)
+            if self.comm.allreduce(stop.requested, op=MPI.LOR):
+                bar.close()
+                raise KeyboardInterrupt
+        bar.close()
+
+    def _begin(self, folder: Path | None) -> None:
+        pass
+
+    def _end(self, folder: Path | None) -> None:
+        pass
+
+    def _after_step(self, folder: Path | None) -> None:
+        pass
+
+
+class Simulation(_SteppedRun):
     """A fluid scene (optionally with immersed bodies) ready to run."""
 
     def __init__(self, scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> None:
@@ -58,106 +149,49 @@ class Simulation:
         self.steps_done = 0
         self.status = "running"
         self.body_rows: list[dict[str, np.ndarray]] = []
+        self._writer = None
+        self._surfaces: SurfaceSeries | None = None
 
-    # -- state for checkpoints ------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return self.solver.t
+
+    @property
+    def num_steps(self) -> int:
+        return 1 if self.scene.time.scheme == "steady" else self.scene.num_steps
+
+    # -- checkpoints -----------------------------------------------------------------------
     def _state_objects(self) -> dict[str, Any]:
-        objects: dict[str, Any] = {"solver": self.solver, "simulation": _Counters(self)}
+        objects: dict[str, Any] = {"solver": self.solver}
         if self.bodies is not None:
             objects.update(rigid=self.bodies.rigid, dem=self.bodies.dem,
                            forcing=self.bodies.forcing, coupling=self.bodies)
         return objects
 
-    def checkpoint(self, folder: Path) -> None:
-        """Write the complete state into ``folder`` (collective)."""
-        from .checkpoint import save_checkpoint
-        meta = {"scene": self.scene.name, "t": self.solver.t, "steps": self.steps_done,
-                "series": {k: list(v) for k, v in self.monitor.series().items()},
+    def _meta(self) -> dict:
+        return {"series": {k: list(v) for k, v in self.monitor.series().items()},
                 "body_rows": [{k: v.tolist() for k, v in r.items()} for r in self.body_rows]}
-        save_checkpoint(folder, self.comm, self._state_objects(), meta)
 
-    def restore(self, folder: Path) -> None:
-        """Continue from a checkpoint written by :meth:`checkpoint` (same scene and ranks)."""
-        from .checkpoint import load_checkpoint, restore_object_state
-        state, meta = load_checkpoint(folder, self.comm)
-        if meta.get("scene") != self.scene.name:
-            raise ConfigError(f"checkpoint '{folder}' is of scene '{meta.get('scene')}', "
-                              f"not '{self.scene.name}'")
-        counters = _Counters(self)
-        for prefix, obj in self._state_objects().items():
-            if obj is not None:
-                restore_object_state(counters if prefix == "simulation" else obj, prefix, state)
-        counters.apply(self)
+    def _restore_meta(self, meta: dict) -> None:
         self.monitor._series = {k: list(v) for k, v in meta["series"].items()}
         self.body_rows = [{k: np.asarray(v) for k, v in r.items()} for r in meta["body_rows"]]
-        log.info("restarted from %s at t = %.6g (step %d)", folder, self.solver.t, self.steps_done)
 
-    # -- the loop ------------------------------------------------------------------------
-    def run(self, folder: Path | None = None, progress: bool = True,
-            checkpoint_every: int = 0) -> dict[str, Any]:
-        """Run to the end; write fields and checkpoints into ``folder`` (if given) and
-        return the summary.  Ctrl-C ends the loop cleanly: a final checkpoint is written
-        (with a folder) and the summary says ``"status": "interrupted"``."""
-        scene, solver = self.scene, self.solver
-        wall0 = time.perf_counter()
-        writer = self._field_writer(folder)
-        surfaces = SurfaceSeries(folder) if folder is not None and self.bodies is not None \
-            and self.comm.rank == 0 else None
-        stop = _StopRequest()
-        try:
-            if scene.time.scheme == "steady":
-                self._bodies_before()
-                self.steps_done = solver.solve_steady()
-                self._bodies_after(0.0)
-                self._record()
-            else:
-                self._time_loop(folder, writer, surfaces, progress, checkpoint_every, stop)
-            self.status = "completed"
-        except KeyboardInterrupt:
-            self.status = "interrupted"
-            log.warning("interrupted at t = %.6g; writing a final checkpoint and the summary",
-                        solver.t)
-            if folder is not None:
-                self.checkpoint(folder / "checkpoint")
-        finally:
-            stop.release()
-        if writer is not None:
-            if not scene.output.fields_every or scene.time.scheme == "steady" or \
-                    self.status == "interrupted":
-                self._write_fields(writer, surfaces)
-            writer.close()
-        wall = time.perf_counter() - wall0
-        return self._summary(wall)
-
-    def _time_loop(self, folder, writer, surfaces, progress: bool, checkpoint_every: int,
-                   stop: "_StopRequest") -> None:
-        scene, solver = self.scene, self.solver
-        bar = ProgressBar(scene.time.t_end, scene.name, enabled=progress)
-        every = scene.output.fields_every
-        dt = scene.time.dt
-        if self.steps_done == 0:
-            self._record()
-        for n in range(self.steps_done, scene.num_steps):
-            self._bodies_before()
-            solver.step()
-            self._bodies_after(dt)
-            self.steps_done = n + 1
-            if self.steps_done % scene.output.series_every == 0 or n == scene.num_steps - 1:
-                self._record()
-            if writer is not None and every and self.steps_done % every == 0:
-                self._write_fields(writer, surfaces)
-            if folder is not None and checkpoint_every and self.steps_done % checkpoint_every == 0 \
-                    and self.steps_done < scene.num_steps:
-                self.checkpoint(folder / "checkpoint")
-            bar.update(solver.t)
-            if self.comm.allreduce(stop.requested, op=MPI.LOR):
-                bar.close()
-                raise KeyboardInterrupt
-            if not np.isfinite(solver.u.x.array).all():
-                raise FloatingPointError(f"the velocity is not finite at t = {solver.t:.6g}; "
-                                         "reduce time.dt or refine the mesh")
-        bar.close()
+    # -- one step ---------------------------------------------------------------------------
+    def _advance(self) -> None:
+        steady = self.scene.time.scheme == "steady"
+        self._bodies_before()
+        if steady:
+            self.newton_iterations = self.solver.solve_steady()
+        else:
+            self.solver.step()
+        self._bodies_after(0.0 if steady else self.scene.time.dt)
+        if not np.isfinite(self.solver.u.x.array).all():
+            raise FloatingPointError(f"the velocity is not finite at t = {self.solver.t:.6g}; "
+                                     "reduce time.dt or refine the mesh")
 
     def _record(self) -> None:
+        if self.scene.time.scheme == "steady" and self.steps_done == 0:
+            return                      # a steady run has one state: the solution
         self.monitor.record(self.solver.t)
         if self.bodies is not None:
             self.body_rows.append(self.bodies.record(self.solver.t))
@@ -174,23 +208,39 @@ class Simulation:
             self.bodies.after_fluid_step(self.solver.u, dt)
             self.timings["bodies"] += time.perf_counter() - t0
 
-    def _field_writer(self, folder: Path | None):
+    # -- output -----------------------------------------------------------------------------
+    def _begin(self, folder: Path | None) -> None:
         if folder is None or not self.scene.output.fields:
-            return None
+            return
         from .compat import XDMFWriter
         self.solver.u.name, self.solver.p.name = "velocity", "pressure"
-        return XDMFWriter(self.comm, folder / "fields.xdmf", self.mesh_data.mesh)
+        self._writer = XDMFWriter(self.comm, folder / "fields.xdmf", self.mesh_data.mesh)
+        if self.bodies is not None and self.comm.rank == 0:
+            self._surfaces = SurfaceSeries(folder)
 
-    def _write_fields(self, writer, surfaces: SurfaceSeries | None) -> None:
+    def _after_step(self, folder: Path | None) -> None:
+        every = self.scene.output.fields_every
+        if self._writer is not None and every and self.steps_done % every == 0:
+            self._write_fields()
+
+    def _end(self, folder: Path | None) -> None:
+        if self._writer is None:
+            return
+        every = self.scene.output.fields_every
+        if not every or self.steps_done % every != 0:
+            self._write_fields()             # the final state is always written
+        self._writer.close()
+
+    def _write_fields(self) -> None:
         t0 = time.perf_counter()
         fields = [self.solver.u, self.solver.p]
         if self.bodies is not None:
             fields.append(self.bodies.colour.lam)
-        writer.write(fields, self.solver.t)
+        self._writer.write(fields, self.solver.t)
         if self.bodies is not None:
             world = self.bodies.surfaces()
-            if surfaces is not None:
-                surfaces.write(self.solver.t, world)
+            if self._surfaces is not None:
+                self._surfaces.write(self.solver.t, world)
         self.timings["output"] += time.perf_counter() - t0
 
     def _summary(self, wall: float) -> dict[str, Any]:
@@ -202,6 +252,7 @@ class Simulation:
         quantities = self.monitor.quantities()
         if self.bodies is not None:
             quantities.update(self.bodies.quantities())
+        steady = self.scene.time.scheme == "steady"
         return {
             "scene": self.scene.name,
             "status": self.status,
@@ -211,7 +262,7 @@ class Simulation:
             "dofs": self.solver.num_dofs,
             "cells": self.comm.allreduce(
                 self.mesh_data.mesh.topology.index_map(self.mesh_data.dim).size_local),
-            "steps": self.steps_done,
+            "steps": getattr(self, "newton_iterations", 0) if steady else self.steps_done,
             "t": self.solver.t,
             "wall_time": wall,
             "time_per_step": wall / max(self.steps_done, 1),
@@ -227,6 +278,53 @@ class Simulation:
         if not self.body_rows:
             return {}
         return {k: np.concatenate([r[k] for r in self.body_rows]) for k in self.body_rows[0]}
+
+
+class DemSimulation(_SteppedRun):
+    """A DEM-only scene (no mesh, no fluid): ``fdfem.dem.DemScene`` in the shared loop."""
+
+    def __init__(self, scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> None:
+        from .dem import DemScene
+        if comm.size > 1:
+            log.warning("a DEM-only scene runs serially; ranks > 0 repeat the work of rank 0")
+        t0 = time.perf_counter()
+        self.scene, self.comm = scene, comm
+        self.dem = DemScene(scene)
+        self.setup = time.perf_counter() - t0
+        self.steps_done = 0
+        self.status = "running"
+
+    @property
+    def time(self) -> float:
+        return self.dem.t
+
+    def _advance(self) -> None:
+        self.dem.step()
+
+    def _record(self) -> None:
+        pass                            # DemScene keeps its own series rows
+
+    def _state_objects(self) -> dict[str, Any]:
+        return {"dem_system": self.dem.system, "bodies": self.dem.bodies, "dem_scene": self.dem}
+
+    def _meta(self) -> dict:
+        return {}
+
+    def _restore_meta(self, meta: dict) -> None:
+        pass
+
+    def _summary(self, wall: float) -> dict[str, Any]:
+        return {"scene": self.scene.name, "status": self.status,
+                "scene_as_run": to_dict(self.scene), "versions": versions(),
+                "ranks": self.comm.size, "steps": self.steps_done, "t": self.dem.t,
+                "wall_time": wall + self.setup,
+                "timings": {"setup": self.setup, "dem": self.dem.wall,
+                            "other": max(wall - self.dem.wall, 0.0)},
+                "quantities": self.dem.quantities()}
+
+    def write(self, folder: Path) -> None:
+        if self.comm.rank == 0:
+            self.dem.write(folder)
 
 
 class _StopRequest:
@@ -255,13 +353,13 @@ class _StopRequest:
 
 
 class _Counters:
-    """The loop counters of a Simulation, as an object the checkpoint can save."""
+    """The loop counter of a run, as an object the checkpoint can save."""
 
-    def __init__(self, sim: Simulation) -> None:
-        self.steps_done = np.asarray(sim.steps_done)
+    def __init__(self, run: "_SteppedRun") -> None:
+        self.steps_done = np.asarray(run.steps_done)
 
-    def apply(self, sim: Simulation) -> None:
-        sim.steps_done = int(self.steps_done)
+    def apply(self, run: "_SteppedRun") -> None:
+        run.steps_done = int(self.steps_done)
 
 
 def run_scene(scene: Scene, out: Path | str | None = None, *, overwrite: bool = False,
@@ -278,23 +376,15 @@ def run_scene(scene: Scene, out: Path | str | None = None, *, overwrite: bool = 
         folder.prepare()
         comm.barrier()
     try:
-        if scene.has_fluid:
-            sim = Simulation(scene, comm)
-            if restart is not None:
-                sim.restore(_checkpoint_folder(Path(restart)))
-            summary = sim.run(folder.path if folder else None, progress=progress,
-                              checkpoint_every=checkpoint_every)
-            series, body_series = sim.series(), sim.body_series()
-        else:
-            if restart is not None:
-                raise ConfigError("--restart is not available for DEM-only scenes yet")
-            from .dem import run_dem_scene
-            t0 = time.perf_counter()
-            quantities = run_dem_scene(scene, folder.path if folder else Path("."))
-            summary = {"scene": scene.name, "status": "completed", "scene_as_run": to_dict(scene),
-                       "versions": versions(), "ranks": comm.size,
-                       "wall_time": time.perf_counter() - t0, "quantities": quantities}
-            series, body_series = {}, {}
+        sim = Simulation(scene, comm) if scene.has_fluid else DemSimulation(scene, comm)
+        if restart is not None:
+            sim.restore(_checkpoint_folder(Path(restart)))
+        summary = sim.run(folder.path if folder else None, progress=progress,
+                          checkpoint_every=checkpoint_every)
+        series = sim.series() if scene.has_fluid else {}
+        body_series = sim.body_series() if scene.has_fluid else {}
+        if folder is not None and not scene.has_fluid:
+            sim.write(folder.path)
         if folder is not None and comm.rank == 0:
             _write_results(folder.path, scene, summary, series, body_series)
         if folder is not None:

@@ -46,13 +46,13 @@ def test_ctrl_c_writes_final_checkpoint_and_valid_summary(tmp_path):
     and a checkpoint, and a restart from it finishes the run."""
     out = tmp_path / "run"
     args = [sys.executable, "-m", "fdfem.run", str(DEMOS / "dfg-2d-1.toml"), "--out", str(out),
-            "--quiet"] + [a for s in FLOW + ["time.t_end=400"] for a in ("--set", s)]
+            "--quiet", "--checkpoint-every", "5"] + [a for s in FLOW + ["time.t_end=400"]
+                                                     for a in ("--set", s)]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.time() + 120
-    partial = tmp_path / "run.partial"
-    while time.time() < deadline and not (partial / "fields.xdmf").exists() and not partial.exists():
-        time.sleep(0.2)
-    time.sleep(8.0)   # well into the time loop
+    deadline = time.time() + 180
+    first_checkpoint = tmp_path / "run.partial" / "checkpoint" / "meta.json"
+    while time.time() < deadline and not first_checkpoint.exists():   # in the time loop
+        time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, output
@@ -65,3 +65,21 @@ def test_ctrl_c_writes_final_checkpoint_and_valid_summary(tmp_path):
     scene = load_scene(DEMOS / "dfg-2d-1.toml", FLOW + [f"time.t_end={0.02 * (meta['steps'] + 3)}"])
     done = run_scene(scene, tmp_path / "continued", progress=False, restart=out)
     assert done["status"] == "completed" and done["steps"] == meta["steps"] + 3
+
+
+@pytest.mark.serial
+def test_dem_restart_matches_uninterrupted_run(tmp_path):
+    """DEM-only scene: positions, velocities and tangential-spring histories are restored."""
+    scene = load_scene(DEMOS / "dem-box.toml", ["bodies.count=300", "time.t_end=0.03",
+                                               "time.dt=0.001"])
+    full = run_scene(scene, tmp_path / "full", progress=False)
+    run_scene(scene, tmp_path / "first", progress=False, checkpoint_every=12)
+    again = run_scene(scene, tmp_path / "again", progress=False, restart=tmp_path / "first")
+    assert again["steps"] == full["steps"] == 30
+    a = read_csv(tmp_path / "full" / "dem_series.csv")
+    b = read_csv(tmp_path / "again" / "dem_series.csv")
+    assert a["contacts"][-1] > 0            # the restart is across real contacts
+    np.testing.assert_allclose(b["kinetic_energy"], a["kinetic_energy"], rtol=1e-10)
+    np.testing.assert_allclose(b["mean_z"], a["mean_z"], rtol=1e-12)
+    np.testing.assert_allclose(again["quantities"]["kinetic_energy"],
+                               full["quantities"]["kinetic_energy"], rtol=1e-10)
