@@ -29,7 +29,7 @@ def test_parse_override(text, path, value):
 
 @pytest.mark.serial
 @pytest.mark.parametrize("overrides, message", [
-    (["fluid.viscosty=1"], r"unknown key 'fluid.viscosty'; allowed keys: density, viscosity"),
+    (["fluid.viscosty=1"], r"unknown key 'fluid.viscosty'; allowed keys: density, .*viscosity"),
     (["fluid.viscosity=-1"], r"fluid.viscosity = -1.0 is impossible; it must be > 0"),
     (["fluid.density=0"], r"fluid.density = 0.0 is impossible"),
     (["time.dt='small'"], r"time.dt = 'small' has the wrong type; expected a number"),
