@@ -83,3 +83,18 @@ def test_dem_restart_matches_uninterrupted_run(tmp_path):
     np.testing.assert_allclose(b["mean_z"], a["mean_z"], rtol=1e-12)
     np.testing.assert_allclose(again["quantities"]["kinetic_energy"],
                                full["quantities"]["kinetic_energy"], rtol=1e-10)
+
+
+def test_immersed_moving_body_restart_matches(shared_tmp_path):
+    """Prescribed-motion immersed cylinder: body pose, u_ib and fluid history restored."""
+    scene = load_scene(DEMOS / "oscillating-cylinder.toml", [
+        "time.t_end=0.12", "time.dt=0.01", "mesh.h=0.08", "mesh.params.refine_h=0.02",
+        "output.fields=false", "output.plots=false"])
+    full, first, again = (shared_tmp_path / n for n in ("ib_full", "ib_first", "ib_again"))
+    s_full = run_scene(scene, full, progress=False)
+    run_scene(scene, first, progress=False, checkpoint_every=5)
+    s_again = run_scene(scene, again, progress=False, restart=first)
+    a, b = _series(full), _series(again)
+    np.testing.assert_allclose(b["Cd"], a["Cd"], rtol=1e-8, atol=1e-10)
+    assert s_again["quantities"]["body_y"] == pytest.approx(s_full["quantities"]["body_y"], rel=1e-12)
+    assert s_full["quantities"]["body_y"] != pytest.approx(0.2, abs=1e-3)   # it did move
