@@ -17,6 +17,7 @@ This module imports neither dolfinx nor MPI: the DEM-only path uses it too.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -121,6 +122,8 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where} = {value!r} has the wrong type; expected a number")
+        if not math.isfinite(value):   # TOML has inf and nan; no scene value may be either
+            raise ConfigError(f"{where} = {value!r} is not a finite number")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
