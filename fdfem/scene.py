@@ -37,6 +37,16 @@ __all__ = ["Scene", "load_scene", "scene_from_dict", "ConfigError"]
 Expr = str | float  # a number, or an expression of x, y, z, t (see fdfem.expressions)
 
 
+def _check_expressions(components: list, where: str, time_only: bool = False) -> None:
+    """Parse expression components at load time (syntax, allowed names and functions),
+    so that a bad one stops the run (or a sweep) before any mesh is built."""
+    from .expressions import ScalarExpression
+    for i, text in enumerate(components):
+        expr = ScalarExpression(text, f"{where}[{i}]")
+        if time_only and expr.names & {"x", "y", "z"}:
+            raise ConfigError(f"{where}[{i}] = {text!r} may only depend on t (a rigid motion)")
+
+
 @dataclass
 class MeshConfig:
     builder: Literal["file", "channel_cylinder", "channel", "cavity", "box", "column",
@@ -53,6 +63,9 @@ class FluidConfig:
     viscosity: float = param(1e-3, "kinematic viscosity nu", gt=0)
     initial_velocity: list[Expr] = param(
         [], "velocity at t = 0: components, numbers or expressions of x,y,z; default: rest")
+
+    def validate(self, where: str) -> None:
+        _check_expressions(self.initial_velocity, f"{where}.initial_velocity")
 
 
 @dataclass
@@ -71,6 +84,7 @@ class BoundaryConfig:
     def validate(self, where: str) -> None:
         if self.type in ("moving_wall", "inflow") and not self.velocity:
             raise ConfigError(f"{where}.velocity is required for a boundary of type '{self.type}'")
+        _check_expressions(self.velocity, f"{where}.velocity")
 
 
 @dataclass
@@ -149,6 +163,15 @@ class BodyConfig:
     axis: list[float] = param([0.0, 0.0, 1.0], "rotation axis for motion = 'axis'", length=3)
     prescribed_velocity: list[Expr] = param([], "motion = 'prescribed': velocity of t")
     prescribed_angular_velocity: list[Expr] = param([], "motion = 'prescribed': angular velocity of t")
+
+    def validate(self, where: str) -> None:
+        for key in ("position", "velocity", "angular_velocity"):
+            value = getattr(self, key)
+            if len(value) not in (2, 3) and not (key == "angular_velocity" and len(value) == 1):
+                raise ConfigError(f"{where}.{key} = {value} needs 2 (2D) or 3 (3D) entries")
+        _check_expressions(self.prescribed_velocity, f"{where}.prescribed_velocity", time_only=True)
+        _check_expressions(self.prescribed_angular_velocity, f"{where}.prescribed_angular_velocity",
+                           time_only=True)
 
 
 @dataclass
@@ -245,6 +268,13 @@ class Scene:
             steps = self.time.t_end / self.time.dt
             if steps > 5e7:
                 raise ConfigError(f"time.t_end / time.dt = {steps:.3g} steps is absurd")
+        if len(self.gravity) not in (2, 3):
+            raise ConfigError(f"gravity has {len(self.gravity)} components; give 2 (2D) or 3 (3D)")
+        for name, force in self.forces.items():
+            if force.body and force.body not in self.body and force.body not in _population_names(
+                    self.bodies.count):
+                raise ConfigError(f"forces.{name}.body = '{force.body}' is not a body of the scene"
+                                  f" (bodies: {', '.join(self.body) or 'none'})")
 
     @property
     def has_fluid(self) -> bool:
@@ -256,6 +286,12 @@ class Scene:
 
     def as_dict(self) -> dict:
         return to_dict(self)
+
+
+def _population_names(count: int) -> set[str]:
+    """Names of the generated ``[bodies]`` (p0, p1, ... zero-padded; fdfem.coupling)."""
+    width = len(str(count - 1)) if count else 1
+    return {f"p{k:0{width}d}" for k in range(count)}
 
 
 def scene_from_dict(data: dict, overrides: list[str] | None = None, source: str = "") -> Scene:
