@@ -46,6 +46,14 @@ class ResultsFolder:
         """Raise ConfigError if the folder exists and may not be replaced."""
         if self.final.exists() and not self.overwrite:
             raise ConfigError(f"output folder '{self.final}' exists; use --overwrite or another --out")
+        if self.final.exists() and not self.final.is_dir():
+            raise ConfigError(f"output folder '{self.final}' is a file; choose another --out")
+        parent = self.final.absolute().parent
+        while not parent.exists():          # the nearest existing ancestor must take folders
+            parent = parent.parent
+        if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+            raise ConfigError(f"output folder '{self.final}' cannot be created: "
+                              f"'{parent}' is not a writable folder")
 
     def prepare(self) -> None:
         self.check()
