@@ -20,6 +20,7 @@ scene (unknown key: a one-line error).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -162,8 +163,25 @@ def _box_field(gmsh, lo, hi, h_in: float, h_out: float) -> int:
     return f
 
 
+MAX_CELLS = 2e7      # more would take gmsh hours and the solver more memory than a node has
+
+
+def _check_cell_count(gmsh, h: float) -> None:
+    """ConfigError if cells of size h fill the domain with more than MAX_CELLS cells
+    (equilateral-simplex estimate; local refinement comes on top), before gmsh starts."""
+    dim = gmsh.model.getDimension()
+    measure = sum(gmsh.model.occ.getMass(dim, t) for _, t in gmsh.model.getEntities(dim))
+    cell = (math.sqrt(3) / 4 * h ** 2) if dim == 2 else (h ** 3 / (6 * math.sqrt(2)))
+    estimate = measure / cell
+    if estimate > MAX_CELLS:
+        raise ConfigError(f"mesh.h = {h:g} would give about {estimate:.2g} cells in a domain of "
+                          f"{'area' if dim == 2 else 'volume'} {measure:.3g} (limit "
+                          f"{MAX_CELLS:.0e}); use a larger mesh.h")
+
+
 def _use_fields(gmsh, fields: list[int], h: float) -> None:
     """Mesh size = min of the fields (or h everywhere if there are none)."""
+    _check_cell_count(gmsh, h)
     if fields:
         f_min = gmsh.model.mesh.field.add("Min")
         gmsh.model.mesh.field.setNumbers(f_min, "FieldsList", fields)
