@@ -89,5 +89,11 @@ def quiet_compiler_logs() -> None:
     root logger) for command-line runs; fdfem's own logger is unaffected."""
     root = logging.getLogger()
     root.setLevel(logging.WARNING)
+    # distutils' set_threshold lowers the root level again for every C build, so the
+    # handler (which ffcx's basicConfig would otherwise add at level NOTSET) filters too
+    if not root.handlers:
+        root.addHandler(logging.StreamHandler(sys.stderr))
+    for handler in root.handlers:
+        handler.setLevel(logging.WARNING)
     for name in ("ffcx", "UFL", "dijitso", "setuptools", "distutils"):
         logging.getLogger(name).setLevel(logging.WARNING)
