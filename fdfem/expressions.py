@@ -107,7 +107,7 @@ class ScalarExpression:
                 self._check(c)
         elif isinstance(node, ast.Call):
             if not isinstance(node.func, ast.Name) or node.func.id not in FUNCTIONS:
-                name = node.func.id if isinstance(node.func, ast.Name) else ast.dump(node.func)
+                name = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
                 self._fail(f"unknown function '{name}'")
             if node.keywords:
                 self._fail("keyword arguments are not allowed")
