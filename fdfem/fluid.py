@@ -416,6 +416,8 @@ class CoupledSolver(FluidSolver):
             raise ConfigError("numerics.linear_solver = 'krylov' is not available for the "
                               f"'{scene.time.scheme}' scheme; use 'mumps', 'superlu_dist' or "
                               "time.scheme = 'projection'")
+        if scene.numerics.supg:
+            log.warning("numerics.supg applies to the projection scheme only; ignored")
         self._step_ready = False
         self._newton_ready = False
         if scene.time.scheme == "steady":
@@ -571,7 +573,8 @@ class ProjectionSolver(FluidSolver):
        - nu div u~, q)                                      (prefix ``fluid_pressure_update_``)
 
     The momentum matrix is re-assembled every step (u* changes); the Poisson and mass
-    matrices are assembled once, so their AMG/Jacobi set-up is done once.
+    matrices are assembled once, so their AMG/Jacobi set-up is done once.  With
+    ``numerics.supg`` step 1 gets a consistent streamline-upwind term (``_supg_terms``).
     """
 
     def __init__(self, mesh, facet_tags, groups: dict[str, int], scene: "Scene",
@@ -609,6 +612,10 @@ class ProjectionSolver(FluidSolver):
         if f_lhs is not None:
             a1_form += f_lhs
             L1_form += f_rhs
+        if scene.numerics.supg:
+            a_s, L_s = self._supg_terms(u, v)
+            a1_form += a_s
+            L1_form += L_s
         self._a1, self._L1 = fem.form(a1_form), fem.form(L1_form)
         self._A1 = compat.create_matrix(self._a1)
         self._b1 = compat.create_vector(self._L1)
@@ -643,6 +650,21 @@ class ProjectionSolver(FluidSolver):
                                         "jacobi", rtol)
         self._check_courant(projection=True)
         self.iterations = {"momentum": 0, "pressure": 0, "correction": 0}
+
+    def _supg_terms(self, u, v) -> tuple[ufl.Form, ufl.Form]:
+        """Consistent streamline-upwind stabilisation of the tentative step: the strong
+        residual of step 1 (without the forcing) tested with tau (u*.grad) v,
+        tau = ((2 a0/dt)^2 + (2|u*|/h)^2 + 9 (4 nu/h^2)^2)^(-1/2)."""
+        a0, a1, a2 = self.bdf
+        dt, nu = self.dt, self.nu
+        adv = self._advecting()
+        h = ufl.CellDiameter(self.mesh)
+        speed = ufl.sqrt(ufl.inner(adv, adv) + 1e-12)
+        tau = ((2 * a0 / dt) ** 2 + (2 * speed / h) ** 2 + 9 * (4 * nu / h**2) ** 2) ** -0.5
+        test = tau * ufl.dot(ufl.grad(v), adv)
+        lhs = ((a0 / dt) * u + ufl.dot(ufl.grad(u), adv) - nu * ufl.div(ufl.grad(u)))
+        rhs = -(a1 * self.u_n + a2 * self.u_nn) / dt - ufl.grad(self.p)
+        return ufl.inner(lhs, test) * ufl.dx, ufl.inner(rhs, test) * ufl.dx
 
     def _solve(self, ksp: PETSc.KSP, b: PETSc.Vec, x: fem.Function, what: str) -> None:
         ksp.solve(b, x.vector)

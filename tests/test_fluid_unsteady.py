@@ -19,14 +19,15 @@ DECAY = 2 * math.pi**2 * NU
 TG = [f"-cos(pi*x)*sin(pi*y)*exp(-{DECAY!r}*t)", f"sin(pi*x)*cos(pi*y)*exp(-{DECAY!r}*t)"]
 
 
-def _taylor_green_error(scheme: str, degree: int, h: float, dt: float, t_end: float) -> float:
+def _taylor_green_error(scheme: str, degree: int, h: float, dt: float, t_end: float,
+                        supg: bool = False) -> float:
     """L2 velocity error at t_end of the decaying Taylor--Green vortex on the unit square,
     exact velocity on the boundary (updated every step) and at t = 0."""
     bc = {"type": "inflow", "velocity": TG}
     scene = scene_from_dict({
         "mesh": {"builder": "rectangle", "h": h},
         "fluid": {"viscosity": NU, "initial_velocity": TG},
-        "numerics": {"velocity_degree": degree},
+        "numerics": {"velocity_degree": degree, "supg": supg},
         "boundaries": {n: bc for n in ("left", "right", "bottom", "top")},
         "time": {"scheme": scheme, "dt": dt, "t_end": t_end}})
     md = build_mesh(scene.mesh)
@@ -42,13 +43,15 @@ def _taylor_green_error(scheme: str, degree: int, h: float, dt: float, t_end: fl
     return math.sqrt(md.mesh.comm.allreduce(err, op=MPI.SUM))
 
 
-@pytest.mark.parametrize("scheme, degree, h, bound", [("coupled", 3, 1 / 16, 2e-5),
-                                                      ("projection", 2, 1 / 24, 1e-3)])
-def test_taylor_green_second_order_in_time(scheme, degree, h, bound):
-    """Halving dt divides the error by about 4 (BDF2; measured 4.1 coupled with P3, 4.6
-    projection); the splitting error of the projection is larger (7e-6 vs 6.6e-4)."""
-    e1 = _taylor_green_error(scheme, degree, h, 0.1, 0.5)
-    e2 = _taylor_green_error(scheme, degree, h, 0.05, 0.5)
+@pytest.mark.parametrize("scheme, degree, h, bound, supg", [
+    ("coupled", 3, 1 / 16, 2e-5, False), ("projection", 2, 1 / 24, 1e-3, False),
+    ("projection", 2, 1 / 24, 1e-3, True)])
+def test_taylor_green_second_order_in_time(scheme, degree, h, bound, supg):
+    """Halving dt divides the error by about 4 (BDF2; measured 4.1 coupled with P3, 4.4
+    projection); the splitting error of the projection is larger (7e-6 vs 6.6e-4); the
+    SUPG term is consistent (the same error to 0.1 %)."""
+    e1 = _taylor_green_error(scheme, degree, h, 0.1, 0.5, supg)
+    e2 = _taylor_green_error(scheme, degree, h, 0.05, 0.5, supg)
     assert e1 / e2 > 3.0, (e1, e2)
     assert e2 < bound, e2
 

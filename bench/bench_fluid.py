@@ -1,0 +1,174 @@
+"""DFG 2D-2 (Re 100): accuracy of St and Cd_max against cost, both schemes, 1 and 2 ranks.
+
+    .venv/bin/python bench/bench_fluid.py                  # the full table (long: ~1-2 h)
+    .venv/bin/python bench/bench_fluid.py --levels 0 --ranks 1 --schemes coupled
+
+Every case runs ``demos/dfg-2d-2.toml`` (kick-started, analysis over the last periods)
+with the mesh level and time step overridden, in its own process (``mpirun -n R`` for
+R > 1) so that timings do not mix.  Errors are against the refined values of
+``fdfem/data/benchmarks.json`` (Cd_max 3.2274, St 0.30184).  Cost is the wall time of
+the time loop per simulated second (set-up and JIT excluded) and per step; the CPU
+time of rank 0 and the load average are recorded next to it because the machine is
+shared.  Peer: OpenFOAM pimpleFoam, 48.8k cells, ~650 s per simulated second on one
+core, Cd_max +0.9 %, St -0.8 %.
+
+Writes ``bench/out/fluid_dfg2d2.csv`` and ``bench/out/fluid_dfg2d2.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+SCENE = ROOT / "demos" / "dfg-2d-2.toml"
+OUT = HERE / "out" / "fluid_dfg2d2.csv"
+PEER = {"wall_per_sim_s": 650.0, "Cd_max_err": 0.009, "St_err": -0.008, "cells": 48800}
+# mesh levels: (h, h_cylinder); level 1 is what the scene ships with
+LEVELS = [(0.04, 0.006), (0.03, 0.0045), (0.02, 0.003), (0.014, 0.002)]
+FIELDS = ["scheme", "level", "h", "h_cylinder", "dt", "ranks", "dofs", "steps", "Cd_max", "St",
+          "Cl_max", "Cd_max_err", "St_err", "Cl_max_err", "wall_per_sim_s", "step_s",
+          "assembly_s", "solve_s", "cpu_rank0_s", "load"]
+
+
+def worker(args: argparse.Namespace) -> None:
+    """One case (run under mpirun by the driver); rank 0 prints a JSON line."""
+    from mpi4py import MPI
+
+    from fdfem.diagnostics import FlowMonitor
+    from fdfem.fluid import make_fluid_solver
+    from fdfem.meshing import build_mesh
+    from fdfem.reference import benchmarks
+    from fdfem.scene import load_scene
+
+    h, hc = LEVELS[args.level]
+    scene = load_scene(SCENE, [f"time.scheme='{args.scheme}'", f"time.dt={args.dt}",
+                               f"mesh.h={h}", f"mesh.params.h_cylinder={hc}"])
+    md = build_mesh(scene.mesh)
+    solver = make_fluid_solver(md.mesh, md.facet_tags, md.groups, scene)
+    monitor = FlowMonitor(solver, scene, md.facet_tags, md.groups)
+    solver.step()  # JIT and first factorisation outside the timing
+    monitor.record(solver.t)
+    comm = MPI.COMM_WORLD
+    comm.barrier()
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    t_timed0 = solver.t
+    for _ in range(scene.num_steps - 1):
+        solver.step()
+        monitor.record(solver.t)
+    comm.barrier()
+    wall = time.perf_counter() - wall0
+    cpu = time.process_time() - cpu0
+    q = monitor.quantities()
+    ref = benchmarks()["dfg_cylinder"]["2D-2"]["refined"]
+    if comm.rank == 0:
+        steps = scene.num_steps - 1
+        row = {"scheme": args.scheme, "level": args.level, "h": h, "h_cylinder": hc, "dt": args.dt,
+               "ranks": comm.size, "dofs": solver.num_dofs, "steps": steps,
+               "Cd_max": q["Cd_max"], "St": q["St"], "Cl_max": q["Cl_max"],
+               "Cd_max_err": q["Cd_max"] / ref["Cd_max"] - 1, "St_err": q["St"] / ref["St"] - 1,
+               "Cl_max_err": q["Cl_max"] / ref["Cl_max"] - 1,
+               "wall_per_sim_s": wall / (solver.t - t_timed0), "step_s": wall / steps,
+               "assembly_s": solver.timings["assembly"], "solve_s": solver.timings["solve"],
+               "cpu_rank0_s": cpu, "load": os.getloadavg()[0]}
+        print("RESULT " + json.dumps(row), flush=True)
+
+
+def run_case(scheme: str, level: int, dt: float, ranks: int) -> dict:
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--scheme", scheme,
+           "--level", str(level), "--dt", str(dt)]
+    if ranks > 1:
+        cmd = ["mpirun", "-n", str(ranks)] + cmd
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1")
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+    for line in out.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    raise RuntimeError(f"case {scheme} level {level} dt {dt} ranks {ranks} failed:\n{out.stderr[-2000:]}")
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, key, label in ((axes[0], "St_err", "|St error|"), (axes[1], "Cd_max_err", "|Cd_max error|")):
+        for scheme, marker in (("coupled", "o"), ("projection", "s")):
+            for ranks, fill in ((1, "full"), (2, "none")):
+                sel = [r for r in rows if r["scheme"] == scheme and r["ranks"] == ranks]
+                if not sel:
+                    continue
+                ax.loglog([r["wall_per_sim_s"] for r in sel], [max(abs(r[key]), 1e-5) for r in sel],
+                          marker=marker, fillstyle=fill, ls="", label=f"{scheme}, {ranks} rank(s)")
+                for r in sel:
+                    ax.annotate(f"L{r['level']} dt{r['dt']:g}", (r["wall_per_sim_s"], max(abs(r[key]), 1e-5)),
+                                fontsize=6)
+        peer = abs(PEER[key])
+        ax.loglog([PEER["wall_per_sim_s"]], [peer], "k*", ms=10, label="OpenFOAM pimpleFoam (peer)")
+        ax.axhline(0.01, color="grey", lw=0.8, ls="--")
+        ax.set_xlabel("wall time per simulated second [s]")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("DFG 2D-2: error vs cost (refined St 0.30184, Cd_max 3.2274)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--scheme", default="coupled")
+    p.add_argument("--level", type=int, default=1)
+    p.add_argument("--dt", type=float, default=0.005)
+    p.add_argument("--schemes", nargs="+", default=["coupled", "projection"])
+    p.add_argument("--levels", nargs="+", type=int, default=[0, 1, 2, 3])
+    p.add_argument("--dts", nargs="+", type=float, default=[0.01, 0.005])
+    p.add_argument("--ranks", nargs="+", type=int, default=[1, 2])
+    args = p.parse_args()
+    if args.worker:
+        worker(args)
+        return
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for ranks in args.ranks:
+        for scheme in args.schemes:
+            for level in args.levels:
+                for dt in args.dts:
+                    t0 = time.perf_counter()
+                    row = run_case(scheme, level, dt, ranks)
+                    rows.append(row)
+                    print(f"{scheme:10s} L{level} dt={dt:<6g} ranks={ranks} dofs={row['dofs']:6d} "
+                          f"St {100 * row['St_err']:+.2f} % Cd_max {100 * row['Cd_max_err']:+.2f} % "
+                          f"Cl_max {100 * row['Cl_max_err']:+.2f} % {row['wall_per_sim_s']:.1f} s/sim-s "
+                          f"({row['step_s']:.3f} s/step, load {row['load']:.1f}, case {time.perf_counter() - t0:.0f} s)",
+                          flush=True)
+                    with open(OUT, "w", newline="") as f:
+                        w = csv.DictWriter(f, fieldnames=FIELDS)
+                        w.writeheader()
+                        w.writerows(rows)
+    plot(rows, OUT.with_suffix(".png"))
+    ok = [r for r in rows if abs(r["St_err"]) < 0.01 and abs(r["Cd_max_err"]) < 0.01]
+    for ranks in sorted({r["ranks"] for r in ok}):
+        best = min((r for r in ok if r["ranks"] == ranks), key=lambda r: r["wall_per_sim_s"])
+        print(f"fastest within 1 % on {ranks} rank(s): {best['scheme']} level {best['level']} "
+              f"dt {best['dt']} ({best['dofs']} dofs): {best['wall_per_sim_s']:.1f} s per simulated "
+              f"second, {PEER['wall_per_sim_s'] / best['wall_per_sim_s']:.1f}x faster than the peer")
+    top = max(args.levels)
+    for scheme in args.schemes:
+        for dt in args.dts:
+            pair = {r["ranks"]: r for r in rows if r["scheme"] == scheme and r["level"] == top and r["dt"] == dt}
+            if 1 in pair and 2 in pair:
+                print(f"speed-up on 2 ranks, {scheme} level {top} dt {dt}: "
+                      f"{pair[1]['wall_per_sim_s'] / pair[2]['wall_per_sim_s']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
