@@ -329,3 +329,19 @@ def sub_space_map(parent, i: int, space) -> np.ndarray:
                    dtype=np.int32)
     out[unrolled.ravel()] = sub.ravel()
     return out
+
+
+# --- checkpoints (fdfem.checkpoint) -------------------------------------------------
+def original_cell_indices(mesh) -> np.ndarray:
+    """Index of each local cell (owned, then ghosts) in the mesh as it was read/built:
+    the same cell has the same index whatever the partition."""
+    return np.asarray(mesh.topology.original_cell_index, dtype=np.int64)
+
+
+def cell_dof_layout(space) -> tuple[np.ndarray, int]:
+    """(cell -> dofs array (ncells_local, dofs per cell), block size) of a space."""
+    dm = space.dofmap
+    return dm.list.array.reshape(-1, dm.dof_layout.num_dofs), dm.index_map_bs
+
+
+__all__ += ["original_cell_indices", "cell_dof_layout"]

@@ -66,7 +66,6 @@ class ImmersedBodies:
         self.hydro_force = np.zeros((len(self.names), 3))
         self.hydro_torque = np.zeros((len(self.names), 3))
         self._placed = False
-        self._u_last = None
         self.cells = None
 
     def make_forcing(self, solver):
@@ -121,7 +120,6 @@ class ImmersedBodies:
 
     def after_fluid_step(self, u, dt: float) -> None:
         """Hydrodynamic forces (eq. 7), then the bodies over dt (DEM, eqs 6, 8, 9)."""
-        self._u_last = u
         forces = self.forcing.hydrodynamic_forces(u, self.states())
         for b, (f, t) in enumerate(forces):
             self.hydro_force[b, :self.dim] = np.asarray(f)[:self.dim]
@@ -174,10 +172,10 @@ class ImmersedBodies:
             rows[f"Th_{ax}"] = self.hydro_torque[:, 2 if self.dim == 2 else k].copy()
         return rows
 
-    def quantities(self) -> dict[str, float]:
-        """Residual of the forcing inside bodies and, for a single body, its final state."""
-        out = {"ib_residual": float(self.forcing.residual(self._u_last))} \
-            if self._u_last is not None else {}
+    def quantities(self, u) -> dict[str, float]:
+        """Residual max |u - u_ib| of the forcing inside bodies and, for a single body,
+        its final state (collective)."""
+        out = {"ib_residual": float(self.forcing.residual(u))}
         if len(self.names) == 1:
             r = self.rigid
             for k, ax in enumerate("xyz"[:self.dim]):

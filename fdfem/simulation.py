@@ -65,7 +65,8 @@ class _SteppedRun:
             raise ConfigError(f"checkpoint '{folder}' is of scene '{meta.get('scene')}', "
                               f"not '{self.scene.name}'")
         counters = _Counters(self)
-        for prefix, obj in {**self._state_objects(), "run": counters}.items():
+        for prefix, entry in {**self._state_objects(), "run": counters}.items():
+            obj = entry[0] if isinstance(entry, tuple) else entry
             if obj is not None:
                 restore_object_state(obj, prefix, state)
         counters.apply(self)
@@ -162,10 +163,11 @@ class Simulation(_SteppedRun):
 
     # -- checkpoints -----------------------------------------------------------------------
     def _state_objects(self) -> dict[str, Any]:
-        objects: dict[str, Any] = {"solver": self.solver}
+        # (object, its arrays belong to this rank's part of the mesh, arrays to keep anyway)
+        objects: dict[str, Any] = {"solver": (self.solver, True, ())}
         if self.bodies is not None:
-            objects.update(rigid=self.bodies.rigid, dem=self.bodies.dem,
-                           forcing=self.bodies.forcing, coupling=self.bodies)
+            objects.update(rigid=self.bodies.rigid, dem=self.bodies.dem, coupling=self.bodies,
+                           forcing=(self.bodies.forcing, True, ("_previous_momentum",)))
         return objects
 
     def _meta(self) -> dict:
@@ -251,7 +253,7 @@ class Simulation(_SteppedRun):
         timings["other"] = max(wall - sum(timings.values()), 0.0)
         quantities = self.monitor.quantities()
         if self.bodies is not None:
-            quantities.update(self.bodies.quantities())
+            quantities.update(self.bodies.quantities(self.solver.u))
         steady = self.scene.time.scheme == "steady"
         return {
             "scene": self.scene.name,
