@@ -245,8 +245,8 @@ class ColourField:
         if len(cells) == 0:
             return np.zeros(0)
         verts = self.cell_vertices[cells]
-        inside = shape.contains(pose.to_body(verts.reshape(-1, self.dim)))
-        lam_v = inside.reshape(len(cells), -1).mean(axis=1)          # eq. (10)
+        sd = shape.signed_distance(pose.to_body(verts.reshape(-1, self.dim))).reshape(len(cells), -1)
+        lam_v = (sd < 0.0).mean(axis=1)                              # eq. (10)
         if self.config.colour_function == "vertex":
             # cut cells without a vertex on the other side: sub-cell fraction
             unsure = np.nonzero((lam_v == 0.0) | (lam_v == 1.0))[0]
@@ -256,10 +256,12 @@ class ColourField:
             return lam
         lam = self._sample(shape, pose, verts, self.weights)
         # a cut smaller than the sampling resolution that a vertex reveals: half a
-        # sample, so that the cell still counts as an interface cell
+        # sample, so that the cell still counts as an interface cell (a vertex on the
+        # surface, sd = 0, is no evidence either way)
         half = 0.5 / len(self.weights)
-        lam = np.where((lam == 0.0) & (lam_v > 0.0), half, lam)
-        return np.where((lam == 1.0) & (lam_v < 1.0), 1.0 - half, lam)
+        eps = 1e-9 * shape.bounding_radius
+        lam = np.where((lam == 0.0) & np.any(sd < -eps, axis=1), half, lam)
+        return np.where((lam == 1.0) & np.any(sd > eps, axis=1), 1.0 - half, lam)
 
     def _sample(self, shape: Shape, pose: Pose, verts: np.ndarray,
                 weights: np.ndarray) -> np.ndarray:
@@ -317,11 +319,14 @@ class ColourField:
         new = [k for k, (s, _) in enumerate(pairs) if s.name not in self._resolution_checked]
         if not new:
             return
-        local = np.zeros((len(new), 2))
+        local = np.zeros((len(new), 4))
         for row, k in enumerate(new):
             c = cells[k].interface_cells
             c = c[c < self.num_owned]
-            local[row] = self.diameters[c].sum(), len(c)
+            shape, pose = pairs[k]
+            near = self.index.query(*pose.world_aabb(shape))    # if no cell is cut
+            near = near[near < self.num_owned]
+            local[row] = (self.diameters[c].sum(), len(c), self.diameters[near].sum(), len(near))
         glob = np.empty_like(local)
         self.comm.Allreduce(local, glob, op=MPI.SUM)
         for row, k in enumerate(new):
@@ -329,6 +334,10 @@ class ColourField:
             self._resolution_checked.add(shape.name)
             if glob[row, 1] > 0:
                 check_resolution(shape, glob[row, 0] / glob[row, 1])
+            elif glob[row, 3] > 0:
+                log.warning(f"body '{shape.name}' cuts no cell of the mesh (it is smaller than "
+                            f"the cells near it, {glob[row, 2] / glob[row, 3]:.3g})")
+                check_resolution(shape, glob[row, 2] / glob[row, 3])
 
     # -- totals -----------------------------------------------------------------------
     def volume(self, cells: BodyCells) -> float:

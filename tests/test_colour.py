@@ -221,6 +221,22 @@ def test_thin_body_is_found_and_warned_about(method):
     assert cf.volume(cells) == pytest.approx(0.005, rel=0.3)      # under-resolved
 
 
+def test_mesh_aligned_box_is_exact_and_tiny_body_is_reported():
+    mesh = square(20)
+    cf = colour(mesh)
+    box = S.Box([0.4, 0.3], name="aligned")              # faces on mesh lines
+    (cells,) = cf.update([(box, S.Pose.from_angle([0.5, 0.45], 0.0))])
+    assert cf.volume(cells) == pytest.approx(0.12, rel=1e-12)
+    assert cf.comm.allreduce(len(cells.interface_cells), op=MPI.SUM) == 0
+    handler = _Records()
+    logging.getLogger("fdfem").addHandler(handler)
+    try:
+        cf.update([(S.Disk(0.004, name="speck"), S.Pose.from_angle([0.512, 0.537], 0.0))])
+    finally:
+        logging.getLogger("fdfem").removeHandler(handler)
+    assert any("'speck'" in m and "thinner than two cells" in m for m in handler.messages)
+
+
 def test_moving_and_overlapping_bodies():
     mesh = square(40)
     cf = colour(mesh)
