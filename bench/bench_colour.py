@@ -5,6 +5,9 @@
 
 Parts:
 
+* ``sdf``: point-in-body ("contains") for 200k points per kind of shape (exact SDFs,
+  2D polygon, 3D STL signed-distance grids; ``cells`` = surface segments/triangles,
+  ``setup_s`` = building the shape incl. its grid).
 * ``speed``: wall time of one ``ColourField.update`` (median of repeats, the body moved
   between them) for one 2D body covering ~1000 cells (a disk and a 4-blade impeller
   on a 100 x 100 x 2 triangle mesh), 100 disks (~100 cells each) on 200 x 200 x 2
@@ -35,7 +38,7 @@ from mpi4py import MPI
 import dolfinx.mesh as dmesh
 
 from fdfem.colour import ColourField, subcell_weights
-from fdfem.scene import ImmersedConfig
+from fdfem.scene import BodyConfig, ImmersedConfig
 from fdfem import shapes as S
 
 HERE = Path(__file__).resolve().parent
@@ -142,6 +145,33 @@ def speed(rows: list[dict], repeats: int) -> None:
                              update_ms=ms, setup_s=setup + extra))
 
 
+def sdf(rows: list[dict], repeats: int) -> None:
+    """Point-in-body cost: 200k body-frame points against each kind of shape (the
+    trimesh ray test this replaces was measured at 6 s for 200k points)."""
+    rng = np.random.default_rng(3)
+    v, f = S.load_surface_mesh(HERE.parent / "meshes" / "sphere.stl")
+    kinds = [("disk", lambda: S.Disk(0.5, name="disk")),
+             ("impeller_polygon_2d", lambda: S.Polygon(S.impeller_polygon(0.5), name="imp")),
+             ("sphere", lambda: S.Sphere(0.5, name="sphere")),
+             ("ellipsoid", lambda: S.Ellipsoid([0.5, 0.3, 0.2], name="ell")),
+             ("sphere_stl_grid64", lambda: S.MeshShape(v, f, name="stl", cells=64)),
+             ("impeller_stl_grid64", lambda: S.make_shape(
+                 BodyConfig(shape="mesh", file="impeller.stl"), 3, "imp3"))]
+    for name, build in kinds:
+        t0 = time.perf_counter()
+        shape = build()
+        setup = time.perf_counter() - t0
+        x = rng.uniform(-0.6, 0.6, (200000, shape.dim))
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            shape.contains(x)
+            times.append(time.perf_counter() - t0)
+        rows.append(dict(part="sdf", case=name, method="contains_200k", dim=shape.dim,
+                         cells=len(shape.surface[1]), update_ms=1e3 * float(np.median(times)),
+                         setup_s=setup))
+
+
 def accuracy(rows: list[dict], positions: int) -> None:
     comm = MPI.COMM_WORLD
     rng = np.random.default_rng(2)
@@ -197,10 +227,13 @@ def accuracy(rows: list[dict], positions: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and positions")
-    ap.add_argument("--parts", default="speed,accuracy")
+    ap.add_argument("--parts", default="sdf,speed,accuracy",
+                    help="comma-separated parts; rows of other parts already in the CSV are kept")
     args = ap.parse_args()
     rows: list[dict] = []
     parts = args.parts.split(",")
+    if "sdf" in parts and MPI.COMM_WORLD.rank == 0:
+        sdf(rows, 3)
     if "speed" in parts:
         speed(rows, 3 if args.quick else 7)
     if "accuracy" in parts:
@@ -208,9 +241,15 @@ def main() -> None:
     comm = MPI.COMM_WORLD
     if comm.rank == 0:
         OUT.parent.mkdir(parents=True, exist_ok=True)
+        kept = []
+        if OUT.exists():
+            with OUT.open(newline="") as fh:
+                kept = [r for r in csv.DictReader(fh) if r.get("part") not in parts]
         with OUT.open("w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=FIELDS)
             w.writeheader()
+            for r in kept:
+                w.writerow({k: r.get(k, "") for k in FIELDS})
             for r in rows:
                 r = {**{k: "" for k in FIELDS}, **r, "ranks": comm.size, "load": f"{_load():.1f}"}
                 w.writerow({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()})
@@ -220,7 +259,7 @@ def main() -> None:
             def g(k, fmt):
                 v = r.get(k, "")
                 return format(v, fmt) if isinstance(v, (int, float)) and v != "" else " " * 8
-            print(f"{r['part']:9s} {r['case']:18s} {r['method']:8s} {str(r['points_per_edge']):2s} "
+            print(f"{r['part']:9s} {r['case']:18s} {r['method']:8s} {str(r.get('points_per_edge', '')):2s} "
                   f"{r['cells']:7d} {g('cut_cells', '5d')} {g('volume_rel_error', '9.2e')} "
                   f"{g('lam_max_error', '8.3f')} {g('lam_rms_error', '8.4f')} "
                   f"{g('update_ms', '8.2f')} {g('setup_s', '8.3f')}")

@@ -21,6 +21,17 @@ def square(n, comm=MPI.COMM_WORLD):
     return dmesh.create_rectangle(comm, [[0.0, 0.0], [1.0, 1.0]], [n, n])
 
 
+def everywhere(cond) -> bool:
+    """A rank-local check made collective, so that a failure on one rank fails the test
+    on all of them instead of leaving the others waiting in the next collective."""
+    return MPI.COMM_WORLD.allreduce(bool(cond), op=MPI.LAND)
+
+
+def gmax(values) -> float:
+    values = np.asarray(values, dtype=float)
+    return MPI.COMM_WORLD.allreduce(float(values.max()) if values.size else -np.inf, op=MPI.MAX)
+
+
 def colour(mesh, method="subcell", points=4):
     return ColourField(mesh, ImmersedConfig(colour_function=method, subcell_points=points))
 
@@ -68,14 +79,15 @@ def test_disk_area_and_cell_lists(method, tol):
     dist = np.linalg.norm(cf.cell_vertices - pose.position, axis=2) - 0.23
     crossed = np.nonzero((dist.min(axis=1) < 0) & (dist.max(axis=1) > 0))[0]
     listed = np.union1d(cells.interface_cells, cells.internal_cells)
-    assert np.all(np.isin(crossed, listed))
-    assert np.all(dist[cells.internal_cells].min(axis=1) < 0)
+    assert everywhere(np.all(np.isin(crossed, listed)))
+    assert everywhere(np.all(dist[cells.internal_cells].min(axis=1) < 0))
     untouched = np.setdiff1d(np.arange(len(dist)), listed)
-    assert np.all(dist[untouched].min(axis=1) >= 0)
-    assert np.all((cells.lam > 0) & (cells.lam < 1))
+    assert everywhere(np.all(dist[untouched].min(axis=1) >= 0))
+    assert everywhere(np.all((cells.lam > 0) & (cells.lam < 1)))
     lam = cf.lam.x.array[cf._dofs]
-    assert np.all(lam[cells.internal_cells] == 1) and np.allclose(lam[cells.interface_cells], cells.lam)
-    assert np.array_equal(cf.indicator.x.array, np.ceil(cf.lam.x.array))
+    assert everywhere(np.all(lam[cells.internal_cells] == 1)
+                      and np.allclose(lam[cells.interface_cells], cells.lam))
+    assert everywhere(np.array_equal(cf.indicator.x.array, np.ceil(cf.lam.x.array)))
 
 
 def test_serial_and_parallel_total_area_agree():
@@ -98,7 +110,7 @@ def test_ghost_cells_carry_the_owners_value():
     cf.update([(S.Disk(0.2, name="d"), S.Pose.from_angle([0.45, 0.5], 0.0))])
     before = cf.lam.x.array.copy()
     cf.lam.x.scatter_forward()
-    assert np.array_equal(before, cf.lam.x.array)
+    assert everywhere(np.array_equal(before, cf.lam.x.array))
 
 
 def test_impeller_reentrant_regions():
@@ -121,13 +133,15 @@ def test_impeller_reentrant_regions():
     w = subcell_weights(8, 2)
     pts = np.einsum("sv,kvd->ksd", w, cf.cell_vertices[near]).reshape(-1, 2)
     ref = MPath(imp.vertices).contains_points(pose.to_body(pts)).reshape(len(near), -1).mean(axis=1)
-    assert np.max(np.abs(lam[near] - ref)) <= 2.0 / 16
+    assert gmax(np.abs(lam[near] - ref)) <= 2.0 / 16
     d = imp.signed_distance(xb)
     hull = np.linalg.norm(xb, axis=1) < R - cf.radii
     gap = hull & (d > cf.radii)                   # re-entrant fluid, a whole cell away
     solid = d < -cf.radii
-    assert gap.sum() > 50 and solid.sum() > 50
-    assert np.all(lam[gap] == 0.0) and np.all(lam[solid] == 1.0)
+    own = np.arange(len(lam)) < cf.num_owned
+    assert cf.comm.allreduce(int((gap & own).sum())) > 50
+    assert cf.comm.allreduce(int((solid & own).sum())) > 50
+    assert everywhere(np.all(lam[gap] == 0.0) and np.all(lam[solid] == 1.0))
 
 
 def test_analytic_and_surface_mesh_bodies_agree_2d():
@@ -139,7 +153,7 @@ def test_analytic_and_surface_mesh_bodies_agree_2d():
     (c2,) = cf.update([(S.Polygon(S._circle(0.3, 512), name="b"), pose)])
     lam2 = cf.lam.x.array[cf._dofs].copy()
     assert cf.volume(c1) == pytest.approx(cf.volume(c2), rel=2e-3)
-    assert np.max(np.abs(lam1 - lam2)) <= 1.0 / 16 + 1e-12     # at most one of 16 samples
+    assert gmax(np.abs(lam1 - lam2)) <= 1.0 / 16 + 1e-12     # at most one of 16 samples
 
 
 def test_analytic_and_surface_mesh_bodies_agree_3d():
@@ -157,8 +171,11 @@ def test_analytic_and_surface_mesh_bodies_agree_3d():
     assert cf.volume(c1) == pytest.approx(exact, rel=0.02)
     assert cf.volume(c2) == pytest.approx(stl.volume, rel=0.02)
     assert stl.volume == pytest.approx(exact, rel=0.01)          # faceting
-    assert np.mean(np.abs(lam1 - lam2)[lam1 + lam2 > 0]) < 0.02
-    assert np.max(np.abs(lam1 - lam2)) <= 4.0 / 27 + 1e-12
+    seen = (lam1 + lam2 > 0)[:cf.num_owned]
+    diff = np.abs(lam1 - lam2)[:cf.num_owned][seen]
+    mean = cf.comm.allreduce(float(diff.sum())) / cf.comm.allreduce(int(seen.sum()))
+    assert mean < 0.02
+    assert gmax(np.abs(lam1 - lam2)) <= 4.0 / 27 + 1e-12
 
 
 def test_body_touching_a_wall_and_partly_outside():
@@ -207,7 +224,7 @@ def test_thin_body_is_found_and_warned_about(method):
     thin = S.Box([0.5, 0.01], name="needle")
     # between two rows of vertices: no vertex of any cell lies inside the needle
     pose = S.Pose.from_angle([0.5, (16 + 0.5) / 32], 0.0)
-    assert not np.any(thin.contains(pose.to_body(mesh.geometry.x[:, :2])))
+    assert everywhere(not np.any(thin.contains(pose.to_body(mesh.geometry.x[:, :2]))))
     handler = _Records()
     logging.getLogger("fdfem").addHandler(handler)
     try:
@@ -216,7 +233,7 @@ def test_thin_body_is_found_and_warned_about(method):
     finally:
         logging.getLogger("fdfem").removeHandler(handler)
     warned = [m for m in handler.messages if "needle" in m and "thinner than two cells" in m]
-    assert len(warned) == 1                                        # once per body
+    assert everywhere(len(warned) == 1)                            # once per body
     assert cf.comm.allreduce(len(cells.interface_cells), op=MPI.SUM) > 0
     assert cf.volume(cells) == pytest.approx(0.005, rel=0.3)      # under-resolved
 
@@ -234,7 +251,8 @@ def test_mesh_aligned_box_is_exact_and_tiny_body_is_reported():
         cf.update([(S.Disk(0.004, name="speck"), S.Pose.from_angle([0.512, 0.537], 0.0))])
     finally:
         logging.getLogger("fdfem").removeHandler(handler)
-    assert any("'speck'" in m and "thinner than two cells" in m for m in handler.messages)
+    assert everywhere(any("'speck'" in m and "thinner than two cells" in m
+                          for m in handler.messages))
 
 
 def test_moving_and_overlapping_bodies():
@@ -247,7 +265,7 @@ def test_moving_and_overlapping_bodies():
     cells = cf.update([(disk, S.Pose.from_angle([0.4, 0.5], 0.0)),
                        (S.Disk(0.15, name="e"), S.Pose.from_angle([0.6, 0.5], 0.0))])
     lam = cf.lam.x.array
-    assert lam.max() <= 1.0 and np.array_equal(cf.indicator.x.array, np.ceil(lam))
+    assert everywhere(lam.max() <= 1.0 and np.array_equal(cf.indicator.x.array, np.ceil(lam)))
     assert sum(cf.volume(c) for c in cells) > cf.total_volume()   # overlap counted once
 
 
@@ -261,4 +279,4 @@ def test_hundred_disks():
     assert len(cells) == 100
     assert cf.total_volume() == pytest.approx(100 * math.pi * r * r, rel=5e-3)
     internal = np.concatenate([c.internal_cells for c in cells])
-    assert len(np.unique(internal)) == len(internal)                # bodies disjoint
+    assert everywhere(len(np.unique(internal)) == len(internal))    # bodies disjoint
