@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mpi4py import MPI
 
 from .config import ConfigError
 from .log import get_logger
@@ -55,6 +56,7 @@ class ImmersedBodies:
         self.forcing = None               # made by make_forcing on the solver's V
         from .bodies import FIXED
         self.moving = bool(np.any(self.rigid.motion != FIXED))
+        self.mass_factor = self._virtual_mass()
         self.dem = None
         if self.moving:
             from .walls import MeshWall, wall_groups
@@ -67,6 +69,41 @@ class ImmersedBodies:
         self.hydro_torque = np.zeros((len(self.names), 3))
         self._placed = False
         self.cells = None
+
+    def _virtual_mass(self) -> np.ndarray:
+        """Stabilise the explicit coupling for light bodies with a virtual mass (Schwarz,
+        Kempe & Froehlich 2015, J. Comput. Phys. 281): C_v rho_f V a is added to both sides
+        of eq. (6), implicitly on the left and lagged on the right,
+
+            (m + C_v rho_f V) a^{n+1} = F_pen + (m - rho_f V) g + F_c + (C_v + 1) rho_f V a^n,
+
+        F_pen the penalty part of eq. (7) and rho_f V a^n the lagged inertia of the fluid
+        inside the body (moving rigidly with it).  When converged this is eq. (6) with the
+        full hydrodynamic force; per step the added-mass feedback is damped by
+        |C_v - C_a| / (rho_s / rho_f + C_v) (C_a the added-mass coefficient, 1 for a disk,
+        1/2 for a sphere), where a plain explicit coupling amplifies it for light bodies.
+        Measured (a disk of rho_s / rho_f = 1.5 settling in a box, r = 1.25 h): C_v = 0 and
+        1 blow up within 30 steps (the forced region around a coarse body carries several
+        times its mass), C_v = 4 (the default) stays bounded; see tests/test_coupling.py.  The
+        rotation gets (1 + C_v rho_f / rho_s) I likewise.  The rigid bodies' mass, inertia
+        and angular momentum are scaled by f = 1 + C_v rho_f / rho_s; the DEM then applies
+        f m g as gravity, so the driver adds -(1 + C_v) rho_f V g (buoyancy and the
+        correction).  Returns f per body (1 for fixed and prescribed bodies)."""
+        from .bodies import AXIS, FREE
+        r = self.rigid
+        cv = self.scene.immersed.virtual_mass
+        factor = np.ones(r.n)
+        moving = (r.motion == FREE) | (r.motion == AXIS)
+        body_density = r.mass / np.maximum(self.volumes, 1e-300)
+        factor[moving] = 1.0 + cv * self.density / body_density[moving]
+        r.mass *= factor
+        r.inv_mass = np.where(r.inv_mass > 0, r.inv_mass / factor, 0.0)
+        r.principal *= factor[:, None]
+        r.axis_inertia *= factor
+        r.angmom *= factor[:, None]
+        self.accel = np.zeros((r.n, 3))
+        self.angular_accel = np.zeros((r.n, 3))
+        return factor
 
     def make_forcing(self, solver):
         """The HFDIB forcing on the fluid solver's velocity space and step (passed to
@@ -120,7 +157,8 @@ class ImmersedBodies:
 
     def after_fluid_step(self, u, dt: float) -> None:
         """Hydrodynamic forces (eq. 7), then the bodies over dt (DEM, eqs 6, 8, 9)."""
-        forces = self.forcing.hydrodynamic_forces(u, self.states())
+        # penalty part of eq. (7) only; the internal fluid's inertia rho_f V a is lagged below
+        forces = self.forcing.hydrodynamic_forces(u, self.states(), internal_inertia=False)
         for b, (f, t) in enumerate(forces):
             self.hydro_force[b, :self.dim] = np.asarray(f)[:self.dim]
             t = np.atleast_1d(np.asarray(t, float))
@@ -128,15 +166,54 @@ class ImmersedBodies:
                 self.hydro_torque[b, 2] = t[-1]
             else:
                 self.hydro_torque[b] = t[:3]
-        if self.dem is None:
+        if self.dem is None or dt <= 0:
             return
-        # buoyancy: the kinematic pressure carries no hydrostatic part, so add -rho_f V g
+        r = self.rigid
+        extra = self.mass_factor - 1.0                         # C_v rho_f / rho_s
         g = np.zeros(3)
         g[:min(3, len(self.scene.gravity))] = self.scene.gravity[:3]
-        buoyancy = -self.density * self.volumes[:, None] * g[None, :]
         if self.dim == 2:
-            buoyancy[:, 2] = 0.0
-        self.dem.advance(dt, self.hydro_force + buoyancy, self.hydro_torque)
+            g[2] = 0.0
+        moving = extra > 0
+        m_true = r.mass / self.mass_factor
+        rho_v = self.density * self.volumes
+        # the forcing moves the fluid of all forced cells (internal + interface) with the
+        # body: their volume, not V, is the internal mass that F_pen carries
+        forced_volume, forced_inertia = self._forced_region()
+        internal = np.where(moving, self.density * forced_volume / m_true, 0.0)
+        lag = extra + internal                                     # (C_v + 1) rho_f / rho_s
+        force = self.hydro_force + (lag * m_true)[:, None] * self.accel \
+            - (moving * (1.0 + self.scene.immersed.virtual_mass) * rho_v)[:, None] * g[None, :]
+        inertia = r.world_inertia() / self.mass_factor[:, None, None]   # the true inertia
+        rot_lag = extra[:, None, None] * inertia + \
+            (moving * self.density)[:, None, None] * forced_inertia
+        torque = self.hydro_torque + np.einsum("bij,bj->bi", rot_lag, self.angular_accel)
+        v0, w0 = r.velocity.copy(), r.omega.copy()
+        self.dem.advance(dt, force, torque)
+        self.accel = (r.velocity - v0) / dt
+        self.angular_accel = (r.omega - w0) / dt
+        # report the whole hydrodynamic force: penalty part + rho_f V a of the internal fluid
+        self.hydro_force += (internal * m_true)[:, None] * self.accel
+
+    def _forced_region(self) -> tuple[np.ndarray, np.ndarray]:
+        """Volume (N,) and inertia tensor (N, 3, 3) about the body centre of the forcing
+        cells (lambda > 0) of each body, per unit density (collective)."""
+        own = self.colour.num_owned
+        n = len(self.cells)
+        local = np.zeros((n, 10))
+        for b, (c, centre) in enumerate(zip(self.cells, self.rigid.position)):
+            cells = np.concatenate([c.internal_cells, c.interface_cells])
+            cells = cells[cells < own]
+            vol = self.colour.volumes[cells]
+            rel = np.zeros((len(cells), 3))
+            rel[:, :self.dim] = self.colour.centroids[cells] - centre[:self.dim]
+            inertia = (vol[:, None, None] * (np.einsum("ci,ci->c", rel, rel)[:, None, None]
+                       * np.eye(3) - np.einsum("ci,cj->cij", rel, rel))).sum(axis=0)
+            local[b, 0] = vol.sum()
+            local[b, 1:] = inertia.ravel()
+        total = np.zeros_like(local)
+        self.colour.comm.Allreduce(local, total, op=MPI.SUM)
+        return total[:, 0], total[:, 1:].reshape(n, 3, 3)
 
     def body_force(self, name: str) -> np.ndarray:
         """Hydrodynamic force on body ``name`` (for the flow monitor's coefficients)."""

@@ -394,13 +394,15 @@ class ImmersedForcing:
             err = float(np.max(np.linalg.norm(diff, axis=1)))
         return self.comm.allreduce(err, op=MPI.MAX)
 
-    def hydrodynamic_forces(self, u_fluid: fem.Function, bodies: typing.Sequence[BodyState] | None = None
-                            ) -> list[tuple[np.ndarray, np.ndarray]]:
+    def hydrodynamic_forces(self, u_fluid: fem.Function, bodies: typing.Sequence[BodyState] | None = None,
+                            internal_inertia: bool = True) -> list[tuple[np.ndarray, np.ndarray]]:
         """(F, T) on each body of the last update: eq. (7) plus internal-fluid inertia.
 
         F = rho_f sum_K gamma/dt (u - u_ib)|_K  (= -rho_f sum s |K|) + d/dt rho_f int lambda u,
         T likewise with (x - c) x, about the centre c of each body (``bodies``; the origin
         if not given).  Reduced over ranks; 2D torque is a scalar in a 1-vector.
+        ``internal_inertia=False`` leaves out the d/dt term (the driver then treats the
+        fluid inside a free body as moving rigidly with it, implicitly: fdfem.coupling).
         """
         u_fluid = self._as_own(u_fluid)
         if u_fluid is not self._u:
@@ -423,7 +425,7 @@ class ImmersedForcing:
         out = []
         momentum = rho * total[:, g + nrot:]
         dmom = np.zeros_like(momentum)
-        if (not self.steady and self._previous_momentum is not None
+        if (internal_inertia and not self.steady and self._previous_momentum is not None
                 and self._previous_momentum.shape == momentum.shape):
             dmom = (momentum - self._previous_momentum) / float(self.dt.value)
         self._previous_momentum = momentum
