@@ -155,6 +155,16 @@ class ImmersedBodies:
             self._placed = True
         self.forcing.update(states, u, self.cells)
 
+    def solve_steady(self, solver) -> int:
+        """Steady flow with the bodies at rest in their poses: u_ib depends on u (eqs 3-5),
+        so Newton solves are repeated in a relaxed fixed point
+        (``fictitious.solve_steady_immersed``); returns its iterations."""
+        from .fictitious import solve_steady_immersed
+        states = self.states()
+        self.cells = self.colour.update([(s.shape, s.pose) for s in states])
+        self._placed = True
+        return solve_steady_immersed(solver, self.forcing, states)
+
     def after_fluid_step(self, u, dt: float) -> None:
         """Hydrodynamic forces (eq. 7), then the bodies over dt (DEM, eqs 6, 8, 9)."""
         # penalty part of eq. (7) only; the internal fluid's inertia rho_f V a is lagged below

@@ -181,10 +181,14 @@ class Simulation(_SteppedRun):
     # -- one step ---------------------------------------------------------------------------
     def _advance(self) -> None:
         steady = self.scene.time.scheme == "steady"
-        self._bodies_before()
-        if steady:
+        if steady and self.bodies is not None:
+            t0 = time.perf_counter()
+            self.newton_iterations = self.bodies.solve_steady(self.solver)
+            self.timings["bodies"] += time.perf_counter() - t0
+        elif steady:
             self.newton_iterations = self.solver.solve_steady()
         else:
+            self._bodies_before()
             self.solver.step()
         self._bodies_after(0.0 if steady else self.scene.time.dt)
         if not np.isfinite(self.solver.u.x.array).all():
