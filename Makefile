@@ -43,7 +43,7 @@ validate: setup
 	$(PY) -m pytest -q -m slow tests --runslow
 
 bench: setup
-	$(PY) bench/run_all.py
+	$(PY) bench/run_all.py $(BENCH_ARGS)
 
 clean:
 	rm -rf results .pytest_cache
