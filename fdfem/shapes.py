@@ -699,8 +699,13 @@ def _polyhedron_centroid(v: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 
 def _point_triangle_dist2(p, a, b, c) -> np.ndarray:
-    """Squared distance of points p to triangles (a, b, c), row-wise (closest-point
-    regions: vertices, edges, face)."""
+    """Squared distance of points p to triangles (a, b, c), row-wise."""
+    return np.sum((p - closest_point_on_triangles(p, a, b, c)) ** 2, axis=1)
+
+
+def closest_point_on_triangles(p, a, b, c) -> np.ndarray:
+    """Closest points on triangles (a, b, c) to points p, row-wise (closest-point
+    regions: vertices, edges, face; Ericson, Real-Time Collision Detection, 5.1.5)."""
     ab, ac, ap = b - a, c - a, p - a
     d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
     bp = p - b
@@ -735,7 +740,7 @@ def _point_triangle_dist2(p, a, b, c) -> np.ndarray:
         s = region == r
         if np.any(s):
             q[s] = expr(s)
-    return np.sum((p - q) ** 2, axis=1)
+    return q
 
 
 # ----------------------------------------------------------------------------------

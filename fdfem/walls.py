@@ -13,6 +13,7 @@ from mpi4py import MPI
 from scipy.spatial import cKDTree
 
 from . import compat
+from .shapes import closest_point_on_triangles
 
 __all__ = ["MeshWall", "wall_groups"]
 
@@ -105,32 +106,4 @@ def _closest_on_simplex(p: np.ndarray, v: np.ndarray) -> np.ndarray:
         ab = b - a
         t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
         return a + t[:, None] * ab
-    a, b, c = v[:, 0], v[:, 1], v[:, 2]
-    # Ericson, Real-Time Collision Detection, 5.1.5 (vectorised over regions)
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
-    bp = p - b
-    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
-    cp = p - c
-    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
-    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-    denom = va + vb + vc
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v_ = vb / denom
-        w_ = vc / denom
-        out = a + v_[:, None] * ab + w_[:, None] * ac
-        cases = [
-            ((d1 <= 0) & (d2 <= 0), a),
-            ((d3 >= 0) & (d4 <= d3), b),
-            ((d6 >= 0) & (d5 <= d6), c),
-            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + (d1 / (d1 - d3))[:, None] * ab),
-            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + (d2 / (d2 - d6))[:, None] * ac),
-            ((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0),
-             b + ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None] * (c - b)),
-        ]
-    done = np.zeros(len(p), bool)
-    for mask, val in cases:
-        m = mask & ~done
-        out[m] = val[m]
-        done |= m
-    return out
+    return closest_point_on_triangles(p, v[:, 0], v[:, 1], v[:, 2])
