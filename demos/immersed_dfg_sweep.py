@@ -37,7 +37,8 @@ QUICK = {
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__)
+    p = argparse.ArgumentParser(description="Sweep the fictitious-domain options of the immersed "
+                                "DFG 2D-2 and plot error against wall time.")
     p.add_argument("--out", default="results/immersed-dfg-sweep")
     p.add_argument("--quick", action="store_true", help="4 coarse, shorter cases")
     p.add_argument("--np", type=int, default=1, help="ranks per case")
