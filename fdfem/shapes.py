@@ -336,6 +336,9 @@ class Ellipsoid(Shape):
         xc[:, short] = scale[:, None] * direction
         return s * xc
 
+    def contains(self, x):
+        return np.sum((_points(x, self.dim) / self.a) ** 2, axis=1) < 1.0
+
     def signed_distance(self, x):
         y = _points(x, self.dim)
         d = np.linalg.norm(y - self.closest_point(y), axis=1)
@@ -388,9 +391,10 @@ class Polygon(Shape):
         self._finish(n_surface)
         self.min_feature_size = _ray_thickness(self)
 
-    def _closest(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _closest(self, x: np.ndarray, distance: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(squared distance to the outline, crossing parity) of each point; blocks of
-        points x segments, one component array at a time (no (n, m, 2) temporaries)."""
+        points x segments, one component array at a time (no (n, m, 2) temporaries).
+        ``distance = False`` skips the distance (the parity is all ``contains`` needs)."""
         x = _points(x, 2)
         ax, ay = self.seg_a[:, 0], self.seg_a[:, 1]
         ex, ey = self.seg_b[:, 0] - ax, self.seg_b[:, 1] - ay
@@ -403,6 +407,16 @@ class Polygon(Shape):
         step = max(1, _CHUNK // m)
         for s in range(0, n, step):
             px, py = x[s:s + step, 0:1], x[s:s + step, 1:2]
+            # crossings of the ray from p towards +x: edges straddling y = p_y whose
+            # crossing lies right of p
+            straddle = (ay > py) != (ay + ey > py)
+            with np.errstate(invalid="ignore"):      # horizontal edges never straddle
+                xi = (py - ay) * slope
+                xi += ax
+            straddle &= px < xi
+            odd[s:s + step] = np.count_nonzero(straddle, axis=1) % 2 == 1
+            if not distance:
+                continue
             dx, dy = px - ax, py - ay
             t = dx * ex
             t += dy * ey
@@ -414,20 +428,15 @@ class Polygon(Shape):
             dy *= dy
             dx += dy
             d2[s:s + step] = dx.min(axis=1)
-            # crossings of the ray from p towards +x: edges straddling y = p_y whose
-            # crossing lies right of p
-            straddle = (ay > py) != (ay + ey > py)
-            with np.errstate(invalid="ignore"):      # horizontal edges never straddle
-                xi = (py - ay) * slope
-                xi += ax
-            straddle &= px < xi
-            odd[s:s + step] = np.count_nonzero(straddle, axis=1) % 2 == 1
         return d2, odd
 
     def signed_distance(self, x):
         d2, odd = self._closest(x)
         d = np.sqrt(d2)
         return np.where(odd, -d, d)
+
+    def contains(self, x):
+        return self._closest(x, distance=False)[1]
 
     def mass_properties(self, density):
         from .massprops import polygon_mass_properties
