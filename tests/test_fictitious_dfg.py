@@ -91,3 +91,15 @@ def test_eq7_force_equals_momentum_residual_force():
     immersed_quantities(scene, record=record)
     for F, R in pairs:
         assert np.allclose(F, R, rtol=1e-6, atol=1e-9 * abs(F[0])), (F, R)
+
+
+@pytest.mark.slow
+def test_sphere_channel_3d_against_body_fitted():
+    """3D, D/4 near the sphere (coarse): immersed drag against the body-fitted twin.
+    Measured Cd 9.91 (immersed, order 2, 12.1k dofs) vs 7.87 (body-fitted, 9.2k dofs):
+    +26 %; the interface band is a quarter of the diameter at this level."""
+    from fdfem.simulation import Simulation
+    imm = immersed_quantities(load_scene(DEMOS / "sphere-channel-3d.toml"), steady_tol=1e-4)
+    bf = Simulation(load_scene(DEMOS / "sphere-channel-3d-bodyfitted.toml")).run(progress=False)
+    ratio = imm["quantities"]["Cd"] / bf["quantities"]["Cd"]
+    assert 1.0 < ratio < 1.35, ratio
