@@ -8,7 +8,7 @@
 # simulated second.
 #
 #     .venv/bin/python demos/immersed_dfg_sweep.py --out results/immersed-sweep
-#     .venv/bin/python demos/immersed_dfg_sweep.py --quick    # 4 coarse cases, minutes
+#     .venv/bin/python demos/immersed_dfg_sweep.py --quick    # 2 coarse cases, minutes
 #
 # The full grid is 3 x 3 x 2 x 2 x 2 = 72 runs of 5 s simulated time each: hours.
 # Writes OUT/sweep.csv (every case's quantities and cost) and OUT/error_vs_cost.png.
@@ -29,7 +29,7 @@ FULL = {
     "time.scheme": ["coupled", "projection"],
 }
 QUICK = {
-    "mesh.params.refine_h": [0.01, 0.0075],
+    "mesh.params.refine_h": [0.01],
     "immersed.reconstruction_order": [0, 2],
     "time.t_end": [3.5],
     "analysis.start": [2.0],
@@ -40,7 +40,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description="Sweep the fictitious-domain options of the immersed "
                                 "DFG 2D-2 and plot error against wall time.")
     p.add_argument("--out", default="results/immersed-dfg-sweep")
-    p.add_argument("--quick", action="store_true", help="4 coarse, shorter cases")
+    p.add_argument("--quick", action="store_true", help="2 coarse, shorter cases")
     p.add_argument("--np", type=int, default=1, help="ranks per case")
     args = p.parse_args()
     results = sweep(SCENE, QUICK if args.quick else FULL, out=args.out, np=args.np)
