@@ -129,19 +129,22 @@ def main() -> None:
     p.add_argument("--level", type=int, default=1)
     p.add_argument("--dt", type=float, default=0.005)
     p.add_argument("--schemes", nargs="+", default=["coupled", "projection"])
-    p.add_argument("--levels", nargs="+", type=int, default=[0, 1, 2, 3])
-    p.add_argument("--dts", nargs="+", type=float, default=[0.01, 0.005])
+    p.add_argument("--levels", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--dts", nargs="+", type=float, default=[0.005, 0.0025])
     p.add_argument("--ranks", nargs="+", type=int, default=[1, 2])
+    p.add_argument("--parallel-dts", nargs="+", type=float, default=[0.0025],
+                   help="time steps of the runs on more than one rank")
+    p.add_argument("--out", type=Path, default=OUT, help="CSV file (the PNG goes next to it)")
     args = p.parse_args()
     if args.worker:
         worker(args)
         return
-    OUT.parent.mkdir(parents=True, exist_ok=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     rows = []
     for ranks in args.ranks:
         for scheme in args.schemes:
             for level in args.levels:
-                for dt in args.dts:
+                for dt in (args.dts if ranks == 1 else args.parallel_dts):
                     t0 = time.perf_counter()
                     row = run_case(scheme, level, dt, ranks)
                     rows.append(row)
@@ -150,11 +153,11 @@ def main() -> None:
                           f"Cl_max {100 * row['Cl_max_err']:+.2f} % {row['wall_per_sim_s']:.1f} s/sim-s "
                           f"({row['step_s']:.3f} s/step, load {row['load']:.1f}, case {time.perf_counter() - t0:.0f} s)",
                           flush=True)
-                    with open(OUT, "w", newline="") as f:
+                    with open(args.out, "w", newline="") as f:
                         w = csv.DictWriter(f, fieldnames=FIELDS)
                         w.writeheader()
                         w.writerows(rows)
-    plot(rows, OUT.with_suffix(".png"))
+    plot(rows, args.out.with_suffix(".png"))
     ok = [r for r in rows if abs(r["St_err"]) < 0.01 and abs(r["Cd_max_err"]) < 0.01]
     for ranks in sorted({r["ranks"] for r in ok}):
         best = min((r for r in ok if r["ranks"] == ranks), key=lambda r: r["wall_per_sim_s"])
@@ -163,7 +166,7 @@ def main() -> None:
               f"second, {PEER['wall_per_sim_s'] / best['wall_per_sim_s']:.1f}x faster than the peer")
     top = max(args.levels)
     for scheme in args.schemes:
-        for dt in args.dts:
+        for dt in args.parallel_dts:
             pair = {r["ranks"]: r for r in rows if r["scheme"] == scheme and r["level"] == top and r["dt"] == dt}
             if 1 in pair and 2 in pair:
                 print(f"speed-up on 2 ranks, {scheme} level {top} dt {dt}: "

@@ -1,0 +1,56 @@
+"""3D: DFG 3D-1Z (Re 20) with the projection scheme marching to the steady state."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fdfem.diagnostics import FlowMonitor
+from fdfem.fluid import make_fluid_solver
+from fdfem.meshing import build_mesh
+from fdfem.reference import benchmarks
+from fdfem.scene import load_scene
+
+SCENE = Path(__file__).resolve().parents[1] / "demos" / "dfg-3d-1z.toml"
+DFG3 = benchmarks()["dfg_cylinder"]["3D-1Z"]
+
+
+def _march(overrides):
+    scene = load_scene(SCENE, overrides)
+    md = build_mesh(scene.mesh)
+    solver = make_fluid_solver(md.mesh, md.facet_tags, md.groups, scene)
+    monitor = FlowMonitor(solver, scene, md.facet_tags, md.groups)
+    for _ in range(scene.num_steps):
+        solver.step()
+        monitor.record(solver.t)
+    return solver, monitor.series(), monitor.quantities()
+
+
+def test_dfg_3d_1z_coarse():
+    """Coarse mesh (50k dofs), 20 steps at Courant ~4 to t = 4: Cd and delta_p inside the
+    1996 intervals, and the drag settling (measured: Cd 6.092 at t = 4, 6.105 at t = 8,
+    Newton on this mesh 6.109)."""
+    solver, s, q = _march(["mesh.h=0.08", "mesh.params={h_cylinder = 0.02, refine_distance = 0.25}",
+                           "time.dt=0.2", "time.t_end=4.0"])
+    assert solver.num_dofs > 40000
+    lo, hi = DFG3["interval_1996"]["Cd"]
+    assert lo <= q["Cd"] <= hi, q["Cd"]
+    lo, hi = DFG3["interval_1996"]["delta_p"]
+    assert lo <= q["delta_p"] <= hi, q["delta_p"]
+    late = s["t"] >= 3.0
+    assert np.ptp(s["Cd"][late]) < 0.01 * q["Cd"]
+    assert abs(q["Cl"]) < 0.05
+
+
+@pytest.mark.slow
+def test_dfg_3d_1z_scene():
+    """The shipped scene (h = 0.06, 12 s of marching): Cd, delta_p in the intervals and Cd
+    within 1.5 % of the (unverified) refined 6.18533."""
+    solver, s, q = _march([])
+    print(f"\n3D-1Z: dofs {solver.num_dofs}, Cd {q['Cd']:.5f}, Cl {q['Cl']:.5f}, "
+          f"delta_p {q['delta_p']:.5f}, timings {solver.timings}")
+    for key in ("Cd", "delta_p"):
+        lo, hi = DFG3["interval_1996"][key]
+        assert lo <= q[key] <= hi, (key, q[key])
+    assert abs(q["Cd"] / DFG3["refined"]["Cd"] - 1) < 0.015
+    late = s["t"] >= s["t"][-1] - 2.0
+    assert np.ptp(s["Cd"][late]) < 1e-3 * q["Cd"]
