@@ -11,6 +11,11 @@ HFDIB) and in the mesh (``demos/vortex-street-bodyfitted.toml``), against the Ro
     .venv/bin/python demos/vortex_street_sweep.py --re 100 --set time.t_end=40 --set analysis.start=25
 
 Each run is a full unsteady simulation (minutes); run it once in the background.
+The figures in docs/method.md were measured at a coarse level (D/10), with
+
+    --set mesh.h=1.5 --set mesh.params.h_wake=0.4 --set time.dt=0.05 --set time.t_end=50
+    --set analysis.start=30, and --set mesh.params.refine_h=0.1 (immersed) /
+    --set mesh.params.h_cylinder=0.1 (body-fitted), one process per method.
 """
 from __future__ import annotations
 

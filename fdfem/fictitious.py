@@ -608,21 +608,14 @@ def immersed_quantities(scene: typing.Any, comm: MPI.Comm = MPI.COMM_WORLD,
     else:
         from .log import ProgressBar
         bar = ProgressBar(scene.time.t_end, scene.name)
-        extrapolate = scene.immersed.extrapolate_probes
-        u_prev = fem.Function(solver.V) if extrapolate else None
-        u_probe = fem.Function(solver.V) if extrapolate else None
         for n in range(scene.num_steps):
             t_next = solver.t + float(solver.dt.value)
             states = [b.state(t_next) for b in bodies]
             colour_now(states)
             t0 = _time.perf_counter()
-            if extrapolate and n > 0:        # u* = 2u^n - u^{n-1} at the probes
-                u_probe.x.array[:] = 2.0 * solver.u.x.array - u_prev.x.array
-                forcing.update(states, u_probe)
-            else:
-                forcing.update(states, solver.u)
-            if extrapolate:
-                u_prev.x.array[:] = solver.u.x.array
+            # probes from u^n (explicit, as the paper's PISO loop); 2u^n - u^(n-1)
+            # was tried on DFG 2D-2 and diverged (docs/method.md)
+            forcing.update(states, solver.u)
             timings["reconstruction"] += _time.perf_counter() - t0
             t0 = _time.perf_counter()
             solver.step()

@@ -198,8 +198,6 @@ class ImmersedConfig:
         1e4, "gamma of the forcing s = chi gamma/dt (u_ib - u) (eq. 2); |u - u_ib| ~ 1/gamma", gt=0)
     probe_spacing: float = param(
         1.0, "delta of eqs (3)-(4) in units of the interface cell size", gt=0)
-    extrapolate_probes: bool = param(
-        False, "unsteady: u_ib from 2u^n - u^(n-1) at the probes (2nd order in time) instead of u^n")
     virtual_mass: float = param(
         4.0, "C_v of the virtual-mass stabilisation of free bodies (0: plain explicit coupling)", ge=0)
     signed_distance_cells: int = param(64, "cells per axis of each body's signed-distance grid", ge=8)
