@@ -4,25 +4,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fdfem.diagnostics import FlowMonitor
-from fdfem.fluid import make_fluid_solver
-from fdfem.meshing import build_mesh
 from fdfem.reference import benchmarks
 from fdfem.scene import load_scene
+from fdfem.simulation import Simulation
 
 SCENE = Path(__file__).resolve().parents[1] / "demos" / "dfg-3d-1z.toml"
 DFG3 = benchmarks()["dfg_cylinder"]["3D-1Z"]
 
 
 def _march(overrides):
-    scene = load_scene(SCENE, overrides)
-    md = build_mesh(scene.mesh)
-    solver = make_fluid_solver(md.mesh, md.facet_tags, md.groups, scene)
-    monitor = FlowMonitor(solver, scene, md.facet_tags, md.groups)
-    for _ in range(scene.num_steps):
-        solver.step()
-        monitor.record(solver.t)
-    return solver, monitor.series(), monitor.quantities()
+    """The scene through the driver's time loop (series recorded from t = 0)."""
+    sim = Simulation(load_scene(SCENE, overrides))
+    summary = sim.run(progress=False)
+    return sim.solver, sim.series(), summary["quantities"]
 
 
 def test_dfg_3d_1z_coarse():

@@ -4,25 +4,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fdfem.diagnostics import FlowMonitor
-from fdfem.fluid import make_fluid_solver
-from fdfem.meshing import build_mesh
 from fdfem.reference import benchmarks
 from fdfem.scene import load_scene
+from fdfem.simulation import Simulation
 
 SCENE = Path(__file__).resolve().parents[1] / "demos" / "dfg-2d-2.toml"
 DFG2 = benchmarks()["dfg_cylinder"]["2D-2"]
 
 
 def _run(overrides):
-    scene = load_scene(SCENE, overrides)
-    md = build_mesh(scene.mesh)
-    solver = make_fluid_solver(md.mesh, md.facet_tags, md.groups, scene)
-    monitor = FlowMonitor(solver, scene, md.facet_tags, md.groups)
-    for _ in range(scene.num_steps):
-        solver.step()
-        monitor.record(solver.t)
-    return solver, monitor.series(), monitor.quantities()
+    """The scene through the driver's time loop (series recorded from t = 0)."""
+    sim = Simulation(load_scene(SCENE, overrides))
+    summary = sim.run(progress=False)
+    return sim.solver, sim.series(), summary["quantities"]
 
 
 @pytest.mark.parametrize("scheme", ["coupled", "projection"])
@@ -37,8 +31,8 @@ def test_shedding_starts_and_has_the_benchmark_frequency(scheme):
     amplitude = 0.5 * (q["Cl_max"] - q["Cl_min"])
     assert 0.8 < amplitude < 1.6, amplitude
     assert 3.1 < q["Cd_mean"] < 3.4, q["Cd_mean"]
-    # after the kick the cylinder is a wall again: the series is long and finite
-    assert len(s["t"]) == 200 and np.isfinite(s["Cd"]).all()
+    # after the kick the cylinder is a wall again: the series (t = 0 and 200 steps) is finite
+    assert len(s["t"]) == 201 and np.isfinite(s["Cd"]).all()
 
 
 @pytest.mark.slow
