@@ -37,14 +37,16 @@ def test_dfg_3d_1z_coarse():
 
 @pytest.mark.slow
 def test_dfg_3d_1z_scene():
-    """The shipped scene (h = 0.06, 12 s of marching): Cd, delta_p in the intervals and Cd
-    within 1.5 % of the (unverified) refined 6.18533."""
+    """The shipped scene (178k dofs, 6 s of marching): Cd, Cl, delta_p in the 1996 intervals,
+    Cd within 1 % and delta_p within 3 % of the (unverified) refined 6.18533 / 0.17173
+    (measured -0.30 %, -1.7 %)."""
     solver, s, q = _march([])
     print(f"\n3D-1Z: dofs {solver.num_dofs}, Cd {q['Cd']:.5f}, Cl {q['Cl']:.5f}, "
           f"delta_p {q['delta_p']:.5f}, timings {solver.timings}")
-    for key in ("Cd", "delta_p"):
+    for key in ("Cd", "Cl", "delta_p"):
         lo, hi = DFG3["interval_1996"][key]
         assert lo <= q[key] <= hi, (key, q[key])
-    assert abs(q["Cd"] / DFG3["refined"]["Cd"] - 1) < 0.015
+    assert abs(q["Cd"] / DFG3["refined"]["Cd"] - 1) < 0.01
+    assert abs(q["delta_p"] / DFG3["refined"]["delta_p"] - 1) < 0.03
     late = s["t"] >= s["t"][-1] - 2.0
     assert np.ptp(s["Cd"][late]) < 1e-3 * q["Cd"]
