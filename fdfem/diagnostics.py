@@ -7,6 +7,10 @@
   exact for the discrete solution (independent of how w_e is extended) and converges
   at the rate of the energy error, far better than surface integrals of the stress
   (the lift coefficient of DFG 2D-1 needs it).  Coefficients C = 2F / (rho U^2 A).
+  The force is that of the nodal reactions: a group that shares nodes with another one
+  (a wall meeting an inlet) also collects the reactions of the shared corner nodes, an
+  O(h) error (plane Poiseuille walls: -5.6 % at h = 0.08, -1.6 % at 0.02); isolated
+  boundaries such as a cylinder are not affected.
 * :class:`PointProbes` -- values of a function at points, evaluated on the rank that owns
   a cell containing each point and shared with all ranks (one collective per call).
 * :func:`oscillation_statistics` -- max/min/mean of Cd, Cl and the Strouhal number
