@@ -284,21 +284,27 @@ class FlowMonitor:
 
     def quantities(self) -> dict[str, float]:
         """Final values (Cd, Cl, delta_p, ...), unsteady statistics after
-        ``analysis.start`` (Cd_max, Cd_min, Cd_mean, Cl_max, Cl_min, St, periods) and
-        reference-profile deviations.  Collective."""
+        ``analysis.start`` (Cd_max, Cd_min, Cd_mean, Cl_max, Cl_min, St, periods; only if
+        analysis.start > 0 or the lift oscillates) and reference-profile deviations.
+        Collective."""
         s = self.series()
         out: dict[str, float] = {}
         for k, v in s.items():
             if k != "t" and len(v):
                 out[k] = float(v[-1])
+        # unsteady statistics when asked for (analysis.start > 0) or when the lift
+        # oscillates; a march to a steady state (3D-1Z) reports its final values only
         unsteady = self.scene.time.scheme != "steady"
+        asked = self.scene.analysis.start > 0
         for f in self.forces:
             cd, cl = s.get(f.prefix + "Cd"), s.get(f.prefix + "Cl")
             if unsteady and cd is not None and len(cd) > 2:
                 stats = oscillation_statistics(s["t"], cd, cl, self.scene.analysis.start,
                                                f.config.reference_length, f.config.reference_velocity)
-                out.update({f.prefix + k: v for k, v in stats.items()})
-        if unsteady and "delta_p" in s and len(s["delta_p"]):
+                if asked or stats["periods"] >= 2:
+                    out.update({f.prefix + k: v for k, v in stats.items()})
+                    asked = True
+        if unsteady and asked and "delta_p" in s and len(s["delta_p"]):
             sel = s["t"] >= self.scene.analysis.start - 1e-12
             if sel.any():
                 out["delta_p_mean"] = float(np.mean(s["delta_p"][sel]))
