@@ -10,6 +10,9 @@ export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export OMPI_MCA_rmaps_base_oversubscribe := 1
 MPIRUN := mpirun -n $(NP)
+# A test that fails on one rank can leave the other waiting in a collective: the parallel
+# run is killed after this many seconds instead of hanging CI (the failure is printed at once).
+PARALLEL_TIMEOUT ?= 2400
 DEBS  := python3-dolfinx python3-petsc4py python3-mpi4py python3-gmsh python3-meshio \
          python3-matplotlib python3-scipy python3-numba python3-venv python3-pip openmpi-bin
 SCENE ?=
@@ -37,7 +40,7 @@ test-serial: setup
 	$(PY) -m pytest -q tests
 
 test-parallel: setup
-	$(MPIRUN) $(PY) -m pytest -q -m "not serial" tests
+	timeout --kill-after=30 $(PARALLEL_TIMEOUT) $(MPIRUN) $(PY) -m pytest -q -m "not serial" tests
 
 validate: setup
 	$(PY) -m pytest -q -m slow tests --runslow

@@ -94,6 +94,19 @@ def run_case(scheme: str, level: int, dt: float, ranks: int) -> dict:
     raise RuntimeError(f"case {scheme} level {level} dt {dt} ranks {ranks} failed:\n{out.stderr[-2000:]}")
 
 
+def read_rows(path: Path) -> list[dict]:
+    """Rows of an earlier run (numbers converted back from the CSV's text)."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for key, value in r.items():
+            if key != "scheme":
+                r[key] = int(value) if value.lstrip("-").isdigit() else float(value)
+    return rows
+
+
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -135,16 +148,21 @@ def main() -> None:
     p.add_argument("--parallel-dts", nargs="+", type=float, default=[0.0025],
                    help="time steps of the runs on more than one rank")
     p.add_argument("--out", type=Path, default=OUT, help="CSV file (the PNG goes next to it)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the rows already in the CSV and run only the missing cases")
     args = p.parse_args()
     if args.worker:
         worker(args)
         return
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    rows = []
+    rows = read_rows(args.out) if args.resume else []
+    done = {(r["scheme"], r["level"], r["dt"], r["ranks"]) for r in rows}
     for ranks in args.ranks:
         for scheme in args.schemes:
             for level in args.levels:
                 for dt in (args.dts if ranks == 1 else args.parallel_dts):
+                    if (scheme, level, dt, ranks) in done:
+                        continue
                     t0 = time.perf_counter()
                     row = run_case(scheme, level, dt, ranks)
                     rows.append(row)

@@ -127,7 +127,7 @@ for k, P in enumerate([pts, pts_side, mirror]):
     cells = compat.colliding_cells(mesh, tree, P)
     own = cells >= 0
     if own.any():
-        values[k, own] = uh.eval(P[own], cells[own])[:, 0]
+        values[k, own] = compat.evaluate(uh, P[own], cells[own])[:, 0]
 values = np.where(np.isnan(values), -np.inf, values)
 mesh.comm.Allreduce(MPI.IN_PLACE, values, op=MPI.MAX)
 u_centre, u_left, u_right = values

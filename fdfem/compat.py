@@ -179,6 +179,18 @@ def colliding_cells(mesh, tree, points: np.ndarray) -> np.ndarray:
     return cells
 
 
+def evaluate(u: fem.Function, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Values (n, value_size) of u at points (n, 3) in the given local cells.
+
+    ``Function.eval`` of dolfinx 0.5.2 drops the point axis for a single point.
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    size = int(np.prod(u.ufl_shape)) if u.ufl_shape else 1
+    if len(points) == 0:
+        return np.zeros((0, size))
+    return np.asarray(u.eval(points, np.asarray(cells, dtype=np.int32))).reshape(len(points), size)
+
+
 def closest_cells(mesh, tree, midtree, points: np.ndarray) -> np.ndarray:
     """Closest local cell to each point (for points slightly outside the mesh)."""
     points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)

@@ -121,7 +121,7 @@ class PointProbes:
         size = int(np.prod(f.ufl_shape)) if f.ufl_shape else 1
         local = np.zeros((len(self.points), size))
         if len(self._mine):
-            local[self._mine] = np.asarray(f.eval(self.points[self._mine], self._cells)).reshape(-1, size)
+            local[self._mine] = compat.evaluate(f, self.points[self._mine], self._cells)
         total = np.zeros_like(local)
         self.comm.Allreduce(local, total, op=MPI.SUM)
         return total

@@ -361,7 +361,7 @@ class ImmersedForcing:
             cells = compat.colliding_cells(self.mesh, self._tree, pts)
             hit = np.flatnonzero(cells >= 0)
             if len(hit):
-                vals[hit, :gdim] = u.eval(pts[hit], cells[hit])[:, :gdim]
+                vals[hit, :gdim] = compat.evaluate(u, pts[hit], cells[hit])[:, :gdim]
                 vals[hit, gdim] = 1.0
         if comm.size > 1:
             summed = np.zeros_like(vals)
