@@ -229,6 +229,14 @@ class FluidSolver:
         # 1 for unsteady residuals, 0 after a steady solve (see momentum_residual)
         self._unsteady = fem.Constant(mesh, PETSc.ScalarType(1.0))
 
+    @property
+    def forced_velocity(self) -> fem.Function:
+        """The velocity the forcing of eq. (2) acted on in the last step (for eq. (7)).
+
+        The end-of-step velocity for the coupled scheme; the projection scheme overrides it.
+        """
+        return self.u
+
     # -- shared pieces ---------------------------------------------------------------
     @contextmanager
     def _timed(self, key: str):
@@ -650,6 +658,12 @@ class ProjectionSolver(FluidSolver):
                                         "jacobi", rtol)
         self._check_courant(projection=True)
         self.iterations = {"momentum": 0, "pressure": 0, "correction": 0}
+
+    @property
+    def forced_velocity(self) -> fem.Function:
+        """The tentative velocity u*: the forcing acts in step 1, and the correction
+        u = u* - dt/a0 grad(phi) would enter eq. (7) multiplied by gamma/dt."""
+        return self.u_tent
 
     def _supg_terms(self, u, v) -> tuple[ufl.Form, ufl.Form]:
         """Consistent streamline-upwind stabilisation of the tentative step: the strong

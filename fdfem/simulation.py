@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from mpi4py import MPI
@@ -74,15 +74,20 @@ class _SteppedRun:
         log.info("restarted from %s at t = %.6g (step %d)", folder, self.time, self.steps_done)
 
     def run(self, folder: Path | None = None, progress: bool = True,
-            checkpoint_every: int = 0) -> dict[str, Any]:
+            checkpoint_every: int = 0,
+            on_step: Callable[[Any], None] | None = None) -> dict[str, Any]:
         """Run to the end, writing into ``folder`` (if given); return the summary.  Ctrl-C
         ends the loop cleanly: a final checkpoint is written (with a folder) and the
-        summary says ``"status": "interrupted"``."""
+        summary says ``"status": "interrupted"``.
+
+        ``on_step(run)``, if given, is called with this object after every step (once
+        ``steps_done`` is counted and the step's series row and fields are written), on
+        every rank: for tests, plots and benchmarks that look at the state as it goes."""
         wall0 = time.perf_counter()
         self._begin(folder)
         stop = _StopRequest()
         try:
-            self._loop(folder, progress, checkpoint_every, stop)
+            self._loop(folder, progress, checkpoint_every, stop, on_step)
             self.status = "completed"
         except KeyboardInterrupt:
             self.status = "interrupted"
@@ -95,7 +100,8 @@ class _SteppedRun:
         self._end(folder)
         return self._summary(time.perf_counter() - wall0)
 
-    def _loop(self, folder, progress: bool, checkpoint_every: int, stop: "_StopRequest") -> None:
+    def _loop(self, folder, progress: bool, checkpoint_every: int, stop: "_StopRequest",
+              on_step: Callable[[Any], None] | None = None) -> None:
         bar = ProgressBar(self.scene.time.t_end, self.scene.name, enabled=progress)
         if self.steps_done == 0:
             self._record()
@@ -106,6 +112,8 @@ class _SteppedRun:
             if self.steps_done % self.scene.output.series_every == 0 or last:
                 self._record()
             self._after_step(folder)
+            if on_step is not None:
+                on_step(self)
             if folder is not None and checkpoint_every and \
                     self.steps_done % checkpoint_every == 0 and not last:
                 self.checkpoint(folder / "checkpoint")
@@ -211,7 +219,7 @@ class Simulation(_SteppedRun):
     def _bodies_after(self, dt: float) -> None:
         if self.bodies is not None:
             t0 = time.perf_counter()
-            self.bodies.after_fluid_step(self.solver.u, dt)
+            self.bodies.after_fluid_step(self.solver.forced_velocity, dt)
             self.timings["bodies"] += time.perf_counter() - t0
 
     # -- output -----------------------------------------------------------------------------

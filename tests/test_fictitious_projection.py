@@ -1,0 +1,29 @@
+"""The immersed forcing in the projection scheme: eq. (7) must be taken from the
+tentative velocity u*, on which the forcing acted (fluid.ProjectionSolver.forced_velocity).
+
+The end-of-step velocity u = u* - dt/a0 grad(phi) enters eq. (7) multiplied by gamma/dt:
+with it the DFG 2D-2 lift came out at Cl ~ 240 instead of 1.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from fdfem.reference import benchmarks
+from fdfem.scene import load_scene
+from fdfem.simulation import Simulation
+
+DEMOS = Path(__file__).resolve().parent.parent / "demos"
+
+
+def test_dfg_2d_1_immersed_marched_by_the_projection_scheme():
+    """D/10, marched to t = 4 (Courant 0.6): Cd 5.5771 (-0.04 %) against the refined
+    5.5795, as the steady immersed solve at this level (-0.013 %)."""
+    scene = load_scene(DEMOS / "dfg-2d-1-immersed.toml",
+                       ["mesh.params.refine_h=0.01", "time.scheme='projection'",
+                        "time.dt=0.02", "time.t_end=4.0"])
+    summary = Simulation(scene).run(progress=False)
+    q = summary["quantities"]
+    ref = benchmarks()["dfg_cylinder"]["2D-1"]["refined"]["Cd"]
+    assert abs(q["Cd"] / ref - 1) < 0.005, q["Cd"]
+    assert abs(q["Cl"]) < 0.1, q["Cl"]                   # O(1e-2); garbage would be O(1e2)
+    assert q["ib_residual"] < 0.05 * 0.3, q["ib_residual"]
