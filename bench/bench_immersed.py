@@ -6,9 +6,12 @@
 Parts:
 
 * ``overhead``: one moving cylinder covering ~1000 cells (2D, demos/oscillating-cylinder.toml
-  at refine_h = 0.004) and 100 moving disks in a unit box: seconds per step of the colour
-  function, the u_ib reconstruction (eqs 3-5) and the forces (eq. 7) against the fluid
-  step (coupled BDF2, LU).  Goal: IB <= 25 % of the fluid step for one body.
+  at refine_h = 0.004) and 100 moving disks in a unit box, run by ``fdfem.simulation``:
+  seconds per step of the colour function, the u_ib reconstruction (eqs 3-5) and the
+  forces (eq. 7) (``ImmersedBodies.timings``) against the fluid step (coupled BDF2, LU;
+  the solver's assembly + solve time); ``motion_s`` is the rest of the coupling (body
+  states, DEM sub-steps), not in ``ib_fraction``.  Goal: IB <= 25 % of the fluid step
+  for one body.
 * ``accuracy``: DFG error against wall time, immersed (demos/dfg-2d-1-immersed.toml over
   refine_h) next to body-fitted (demos/dfg-2d-1.toml over h_cylinder).  The steady 2D-1
   case stands in for 2D-2 here (a 2D-2 level costs minutes to hours on the shared
@@ -27,9 +30,9 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from fdfem.fictitious import immersed_quantities
 from fdfem.reference import benchmarks
 from fdfem.scene import load_scene, scene_from_dict
+from fdfem.simulation import Simulation
 
 HERE = Path(__file__).resolve().parent
 DEMOS = HERE.parent / "demos"
@@ -62,22 +65,24 @@ def overhead() -> list[dict]:
         load = os.getloadavg()[0]
         covered = []
 
-        def count(obj):
+        def count(sim):              # forcing cells of the first step
             if not covered:
-                c = obj["colour"].cells
-                n = sum(len(b.internal_cells[b.internal_cells < obj["colour"].num_owned])
-                        + len(b.interface_cells[b.interface_cells < obj["colour"].num_owned])
-                        for b in c)
+                own = sim.bodies.colour.num_owned
+                n = sum(len(b.internal_cells[b.internal_cells < own])
+                        + len(b.interface_cells[b.interface_cells < own])
+                        for b in sim.bodies.cells)
                 covered.append(MPI.COMM_WORLD.allreduce(n, op=MPI.SUM))
 
-        r = immersed_quantities(scene, record=count)
-        t = r["timings"]
-        steps = r["steps"]
+        sim = Simulation(scene)
+        summary = sim.run(progress=False, on_step=count)
+        t = sim.bodies.timings
+        steps = summary["steps"]
         ib = (t["colour"] + t["reconstruction"] + t["forces"]) / steps
-        fluid = t["fluid"] / steps
-        rows.append(dict(part="overhead", case=label, cells_covered=covered[0], dofs=r["num_dofs"],
+        fluid = sum(sim.solver.timings.values()) / steps
+        rows.append(dict(part="overhead", case=label, cells_covered=covered[0], dofs=summary["dofs"],
                          ranks=MPI.COMM_WORLD.size, colour_s=t["colour"] / steps,
                          reconstruction_s=t["reconstruction"] / steps, forces_s=t["forces"] / steps,
+                         motion_s=sim.timings["bodies"] / steps - ib,
                          fluid_s=fluid, ib_fraction=ib / fluid, load=load))
     return rows
 
@@ -90,14 +95,11 @@ def accuracy(levels: list[float]) -> list[dict]:
             load = os.getloadavg()[0]
             t0 = time.perf_counter()
             if method == "immersed":
-                r = immersed_quantities(load_scene(DEMOS / "dfg-2d-1-immersed.toml",
-                                                   [f"mesh.params.refine_h={h}"]))
-                cd, dofs = r["quantities"]["Cd"], r["num_dofs"]
+                scene = load_scene(DEMOS / "dfg-2d-1-immersed.toml", [f"mesh.params.refine_h={h}"])
             else:
-                from fdfem.simulation import Simulation
-                s = Simulation(load_scene(DEMOS / "dfg-2d-1.toml",
-                                          [f"mesh.params.h_cylinder={h}"])).run(progress=False)
-                cd, dofs = s["quantities"]["Cd"], s["dofs"]
+                scene = load_scene(DEMOS / "dfg-2d-1.toml", [f"mesh.params.h_cylinder={h}"])
+            s = Simulation(scene).run(progress=False)
+            cd, dofs = s["quantities"]["Cd"], s["dofs"]
             wall = time.perf_counter() - t0
             rows.append(dict(part="accuracy", case=f"DFG 2D-1 {method} h={h}", dofs=dofs,
                              ranks=MPI.COMM_WORLD.size, Cd=cd, Cd_error=cd / ref - 1,

@@ -27,7 +27,6 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from fdfem.fictitious import immersed_quantities
 from fdfem.log import get_logger
 from fdfem.reference import strouhal_roshko, strouhal_williamson
 from fdfem.scene import load_scene
@@ -42,12 +41,8 @@ def run_one(re: float, method: str, sets: list[str]) -> dict:
     name = "vortex-street.toml" if method == "immersed" else "vortex-street-bodyfitted.toml"
     scene = load_scene(HERE / name, [f"flow.reynolds={re}"] + sets)
     t0 = time.perf_counter()
-    if method == "immersed":
-        r = immersed_quantities(scene)
-        q, dofs = r["quantities"], r["num_dofs"]
-    else:
-        summary = Simulation(scene).run(progress=False)
-        q, dofs = summary["quantities"], summary["dofs"]
+    summary = Simulation(scene).run(progress=False)
+    q, dofs = summary["quantities"], summary["dofs"]
     wall = time.perf_counter() - t0
     row = dict(Re=re, method=method, St=q.get("St", math.nan), Cd_mean=q.get("Cd_mean", math.nan),
                periods=q.get("periods", 0.0), dofs=dofs, wall=round(wall, 1),

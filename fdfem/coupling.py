@@ -17,6 +17,7 @@ a pinned body (``motion = "axis"``) integrates one rotation.
 """
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +70,10 @@ class ImmersedBodies:
         self.hydro_torque = np.zeros((len(self.names), 3))
         self._placed = False
         self.cells = None
+        # seconds summed over the run (bench/bench_immersed.py): colour function and cell
+        # lists, u_ib (eqs 3-5), forces (eq. 7); the DEM part and the steady fixed point
+        # are not split out (the driver's timings["bodies"] has the whole)
+        self.timings = {"colour": 0.0, "reconstruction": 0.0, "forces": 0.0}
 
     def _virtual_mass(self) -> np.ndarray:
         """Stabilise the explicit coupling for light bodies with a virtual mass (Schwarz,
@@ -149,26 +154,34 @@ class ImmersedBodies:
     # -- the coupling steps ---------------------------------------------------------------
     def before_fluid_step(self, u) -> None:
         """Colour function, cell lists and u_ib at the current poses (collective)."""
+        t0 = time.perf_counter()
         states = self.states()
         if self.moving or not self._placed:
             self.cells = self.colour.update([(s.shape, s.pose) for s in states])
             self._placed = True
+        t1 = time.perf_counter()
         self.forcing.update(states, u, self.cells)
+        self.timings["colour"] += t1 - t0
+        self.timings["reconstruction"] += time.perf_counter() - t1
 
     def solve_steady(self, solver) -> int:
         """Steady flow with the bodies at rest in their poses: u_ib depends on u (eqs 3-5),
         so Newton solves are repeated in a relaxed fixed point
         (``fictitious.solve_steady_immersed``); returns its iterations."""
         from .fictitious import solve_steady_immersed
+        t0 = time.perf_counter()
         states = self.states()
         self.cells = self.colour.update([(s.shape, s.pose) for s in states])
         self._placed = True
+        self.timings["colour"] += time.perf_counter() - t0
         return solve_steady_immersed(solver, self.forcing, states)
 
     def after_fluid_step(self, u, dt: float) -> None:
         """Hydrodynamic forces (eq. 7), then the bodies over dt (DEM, eqs 6, 8, 9)."""
+        t0 = time.perf_counter()
         # penalty part of eq. (7) only; the internal fluid's inertia rho_f V a is lagged below
         forces = self.forcing.hydrodynamic_forces(u, self.states(), internal_inertia=False)
+        self.timings["forces"] += time.perf_counter() - t0
         for b, (f, t) in enumerate(forces):
             self.hydro_force[b, :self.dim] = np.asarray(f)[:self.dim]
             t = np.atleast_1d(np.asarray(t, float))

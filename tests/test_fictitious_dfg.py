@@ -1,4 +1,5 @@
-"""Immersed DFG cylinder (fdfem.fictitious + fluid): drag against the DFG references.
+"""Immersed DFG cylinder (fdfem.fictitious + fluid, run by fdfem.simulation): drag
+against the DFG references.
 
 The coarse 2D-1 run is in the normal suite; the convergence levels and 2D-2 (vortex
 shedding, St) are slow validation runs (``make validate``)."""
@@ -8,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from fdfem.fictitious import immersed_quantities
 from fdfem.reference import benchmarks
 from fdfem.scene import load_scene
+from fdfem.simulation import Simulation
 
 DEMOS = Path(__file__).resolve().parent.parent / "demos"
 
@@ -22,11 +23,11 @@ def _dfg(case: str) -> dict:
 def test_dfg_2d_1_immersed_coarse():
     """refine_h = D/10 (10.6k dofs), order 2: Cd within 1 % (measured +0.19 %)."""
     scene = load_scene(DEMOS / "dfg-2d-1-immersed.toml", ["mesh.params.refine_h=0.01"])
-    r = immersed_quantities(scene)
-    cd = r["quantities"]["Cd"]
+    q = Simulation(scene).run(progress=False)["quantities"]
+    cd = q["Cd"]
     ref = _dfg("2D-1")["Cd"]
     assert abs(cd / ref - 1) < 0.01, cd
-    assert r["residual"] < 0.05 * 0.3          # |u - u_ib| inside the body vs U_max
+    assert q["ib_residual"] < 0.05 * 0.3       # |u - u_ib| inside the body vs U_max
 
 
 @pytest.mark.slow
@@ -35,7 +36,7 @@ def test_dfg_2d_1_immersed_fine(order, tol):
     """refine_h = D/40: Cd within 1 % for orders 1 and 2, 3 % for order 0."""
     scene = load_scene(DEMOS / "dfg-2d-1-immersed.toml",
                        ["mesh.params.refine_h=0.0025", f"immersed.reconstruction_order={order}"])
-    cd = immersed_quantities(scene)["quantities"]["Cd"]
+    cd = Simulation(scene).run(progress=False)["quantities"]["Cd"]
     assert abs(cd / _dfg("2D-1")["Cd"] - 1) < tol, cd
 
 
@@ -44,8 +45,8 @@ def test_dfg_2d_2_immersed_strouhal():
     """Vortex shedding at Re = 100, the scene's level (D/20, 21.4k dofs, 1000 steps):
     measured St +1.5 %, Cd_max -2.6 %, Cl_max -7.0 % (the 1 % goal for St is not met
     at this level; see docs/method.md)."""
-    r = immersed_quantities(load_scene(DEMOS / "dfg-2d-2-immersed.toml"))
-    q, ref = r["quantities"], _dfg("2D-2")
+    q = Simulation(load_scene(DEMOS / "dfg-2d-2-immersed.toml")).run(progress=False)["quantities"]
+    ref = _dfg("2D-2")
     assert q["periods"] >= 4
     assert abs(q["St"] / ref["St"] - 1) < 0.02, q["St"]
     assert abs(q["Cd_max"] / ref["Cd_max"] - 1) < 0.04, q["Cd_max"]
@@ -67,13 +68,13 @@ def test_eq7_force_equals_momentum_residual_force():
                         "time.t_end=0.04"])
     pairs = []
 
-    def record(obj):
-        solver, forcing = obj["solver"], obj["forcing"]
-        (F, _T), = forcing.hydrodynamic_forces(solver.u, obj["states"])
+    def record(sim):                   # after every step
+        solver, forcing = sim.solver, sim.bodies.forcing
+        (F, _T), = forcing.hydrodynamic_forces(solver.u, sim.bodies.states())
         forcing.reset_inertia()
         V = solver.V
         bs = V.dofmap.index_map_bs
-        cells = obj["colour"].cells[0]
+        cells = sim.bodies.cells[0]
         nodes = np.unique(forcing.cell_nodes[np.concatenate([cells.internal_cells,
                                                              cells.interface_cells])])
         resid = []
@@ -88,7 +89,7 @@ def test_eq7_force_equals_momentum_residual_force():
             resid.append(-scene.fluid.density * MPI.COMM_WORLD.allreduce(r, op=MPI.SUM))
         pairs.append((np.asarray(F), np.asarray(resid)))
 
-    immersed_quantities(scene, record=record)
+    Simulation(scene).run(progress=False, on_step=record)
     for F, R in pairs:
         assert np.allclose(F, R, rtol=1e-6, atol=1e-9 * abs(F[0])), (F, R)
 
@@ -98,8 +99,7 @@ def test_sphere_channel_3d_against_body_fitted():
     """3D, D/4 near the sphere (coarse): immersed drag against the body-fitted twin.
     Measured Cd 9.91 (immersed, order 2, 12.1k dofs) vs 7.87 (body-fitted, 9.2k dofs):
     +26 %; the interface band is a quarter of the diameter at this level."""
-    from fdfem.simulation import Simulation
-    imm = immersed_quantities(load_scene(DEMOS / "sphere-channel-3d.toml"), steady_tol=1e-4)
+    imm = Simulation(load_scene(DEMOS / "sphere-channel-3d.toml")).run(progress=False)
     bf = Simulation(load_scene(DEMOS / "sphere-channel-3d-bodyfitted.toml")).run(progress=False)
     ratio = imm["quantities"]["Cd"] / bf["quantities"]["Cd"]
     assert 1.0 < ratio < 1.35, ratio

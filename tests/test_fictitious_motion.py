@@ -1,4 +1,5 @@
-"""Immersed bodies that move or sit in awkward places (fdfem.fictitious).
+"""Immersed bodies that move or sit in awkward places (fdfem.fictitious, run by
+fdfem.simulation).
 
 * a cylinder with prescribed oscillation: lambda and the cell lists follow it, the
   body's colour volume stays pi R^2, mass is conserved (inflow = outflow, div u ~ 0);
@@ -14,8 +15,8 @@ import ufl
 from dolfinx import fem
 from mpi4py import MPI
 
-from fdfem.fictitious import immersed_quantities
 from fdfem.scene import load_scene
+from fdfem.simulation import Simulation
 
 DEMOS = Path(__file__).resolve().parent.parent / "demos"
 
@@ -26,10 +27,14 @@ def test_oscillating_cylinder_cells_follow_and_mass_balance():
                        ["time.t_end=0.25", "time.dt=0.0125", "mesh.params.refine_h=0.015"])
     checks = []
     forms = {}
+    sim = Simulation(scene)
+    # the poses of the coming step: before_fluid_step builds the colour function at them
+    placed = [sim.bodies.states()[0]]
 
-    def record(obj):
-        solver, colour, md = obj["solver"], obj["colour"], obj["mesh_data"]
-        body = obj["states"][0]
+    def record(sim):                   # after every step
+        solver, colour, md = sim.solver, sim.bodies.colour, sim.mesh_data
+        body = placed[0]               # the pose this step's colour function was built at
+        placed[0] = sim.bodies.states()[0]
         mesh = solver.mesh
         comm = mesh.comm
         if not forms:
@@ -58,7 +63,7 @@ def test_oscillating_cylinder_cells_follow_and_mass_balance():
                            div=np.sqrt(val["div"] / val["grad"]), area=val["lam"],
                            y_lam=val["lam_y"] / val["lam"], far=far))
 
-    r = immersed_quantities(scene, record=record)
+    q = sim.run(progress=False, on_step=record)["quantities"]
     assert len(checks) == 20
     ys = np.array([c["y"] for c in checks])
     assert ys.max() - ys.min() > 0.04                       # the body really moved
@@ -71,8 +76,8 @@ def test_oscillating_cylinder_cells_follow_and_mass_balance():
     # |div u| / |grad u| in the fluid band next to the body (measured 0.12 at the end;
     # 0.014 far from the body, 0.065 for the same body fixed): local mass error of the forcing
     assert checks[-1]["div"] < 0.2, checks[-1]
-    assert np.all(np.isfinite(r["series"]["Cd"]))
-    assert r["residual"] < 0.05 * 0.3
+    assert np.all(np.isfinite(sim.series()["Cd"]))
+    assert q["ib_residual"] < 0.05 * 0.3
 
 
 def test_cylinder_touching_wall_falls_back():
@@ -81,17 +86,20 @@ def test_cylinder_touching_wall_falls_back():
                        ["mesh.params.refine_h=0.01", "mesh.params.refine_centre=[0.2, 0.06]",
                         "body.cylinder.position=[0.2, 0.051]",
                         "probes.pressure_difference=[[0.1, 0.2], [0.3, 0.2]]"])
-    r = immersed_quantities(scene)
-    q = r["quantities"]
+    sim = Simulation(scene)
+    q = sim.run(progress=False)["quantities"]
+    # dofs reconstructed by eq. (3)/(4)/(5) and inside, all ranks
+    stats = {k: MPI.COMM_WORLD.allreduce(v, op=MPI.SUM) for k, v in sim.bodies.forcing.stats.items()}
     assert np.isfinite(q["Cd"]) and q["Cd"] > 0
-    assert r["stats"]["eq4"] + r["stats"]["eq5"] > 0, r["stats"]    # fallbacks used
-    assert r["residual"] < 0.05 * 0.3
+    assert stats["eq4"] + stats["eq5"] > 0, stats    # fallbacks used
+    assert q["ib_residual"] < 0.05 * 0.3
 
 
 def test_re1000_short_run_finite():
     scene = load_scene(DEMOS / "vortex-street.toml",
                        ["flow.reynolds=1000", "time.t_end=0.5", "time.dt=0.05",
                         "mesh.params.refine_h=0.1", "mesh.params.h_wake=0.4"])
-    r = immersed_quantities(scene)
-    s = r["series"]
+    sim = Simulation(scene)
+    sim.run(progress=False)
+    s = sim.series()
     assert np.all(np.isfinite(s["Cd"])) and np.all(np.isfinite(s["Cl"]))
