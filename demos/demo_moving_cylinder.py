@@ -87,7 +87,7 @@ ux = np.array([series[f"ux_{i}"] for i in range(len(ys))])
 flux = np.sum(0.5 * (ux[1:] + ux[:-1]) * np.diff(ys)[:, None], axis=0) / (2 * R * U)
 later = series["t"] >= 0.1 - 1e-9                  # after the start-up of the motion
 drag, lift = series["Fd"][later], series["Fl"][later]
-# λ of the last step, placed at the pose of that step's start, x = 1 − U Δt
+# λ of the last step: a prescribed body is moved before the fluid step, so λ is at x_end
 lam = sim.bodies.colour.lam
 x = ufl.SpatialCoordinate(lam.function_space.mesh)
 area, moment = (comm.allreduce(fem.assemble_scalar(fem.form(f * ufl.dx)), op=MPI.SUM)
@@ -107,7 +107,7 @@ if comm.rank == 0:
 assert abs(error_torque) < 0.01, torque[-1]
 assert np.all(torque[1:] < 0)                      # the fluid brakes the spinning disk
 assert abs(x_end - 1.0) < 1e-9, x_end               # the pose follows v(t) (midpoint rule)
-assert abs(moment / area - (x_end - U * 0.025)) < 2e-3      # lambda moved with the body
+assert abs(moment / area - x_end) < 2e-3           # lambda moved with the body
 assert abs(area / (np.pi * R ** 2) - 1) < 0.01
 assert np.all(np.isfinite(series["Fd"])) and np.all(drag < 0)   # drag opposes the motion
 assert np.max(np.abs(lift / drag)) < 0.02           # symmetric about y = 1

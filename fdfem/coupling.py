@@ -11,6 +11,10 @@ One fluid step of the explicit (staggered) coupling::
     fluid step with the forcing (eqs 1-2)                      -> u^{n+1}
     after_fluid_step(u^{n+1}): F_h, T_h (eq. 7) + buoyancy -> DEM sub-steps (eqs 6, 8, 9)
 
+When every body is fixed or prescribed (``kinematic``), the flow cannot change the
+motion: the bodies are moved to x^{n+1} first and the forcing drives u^{n+1} to the
+velocity at t^{n+1}, with no lag of a step.
+
 Only what a scene needs is built: fixed bodies get their colour function once and no
 DEM; a single body with no walls to hit gets no contact search (``DemSystem`` decides);
 a pinned body (``motion = "axis"``) integrates one rotation.
@@ -55,8 +59,11 @@ class ImmersedBodies:
         self.volumes = np.array([s.mass_properties(1.0)[0] for s in self.shapes])
         self.colour = ColourField(mesh_data.mesh, scene.immersed)
         self.forcing = None               # made by make_forcing on the solver's V
-        from .bodies import FIXED
+        from .bodies import AXIS, FIXED, FREE
         self.moving = bool(np.any(self.rigid.motion != FIXED))
+        # bodies whose motion the flow sets (their internal fluid is treated implicitly)
+        self.responsive = (self.rigid.motion == FREE) | (self.rigid.motion == AXIS)
+        self.kinematic = not bool(self.responsive.any())
         self.mass_factor = self._virtual_mass()
         self.dem = None
         if self.moving:
@@ -152,9 +159,13 @@ class ImmersedBodies:
         return out
 
     # -- the coupling steps ---------------------------------------------------------------
-    def before_fluid_step(self, u) -> None:
-        """Colour function, cell lists and u_ib at the current poses (collective)."""
+    def before_fluid_step(self, u, dt: float = 0.0) -> None:
+        """Colour function, cell lists and u_ib (collective) at the current poses, or, for
+        kinematic bodies, at the poses and velocities of t + dt (moved here)."""
         t0 = time.perf_counter()
+        if self.kinematic and self.dem is not None and dt > 0:
+            self.dem.advance(dt)
+            self.rigid.apply_prescribed(self.dem.time)
         states = self.states()
         if self.moving or not self._placed:
             self.cells = self.colour.update([(s.shape, s.pose) for s in states])
@@ -179,8 +190,9 @@ class ImmersedBodies:
     def after_fluid_step(self, u, dt: float) -> None:
         """Hydrodynamic forces (eq. 7), then the bodies over dt (DEM, eqs 6, 8, 9)."""
         t0 = time.perf_counter()
-        # penalty part of eq. (7) only; the internal fluid's inertia rho_f V a is lagged below
-        forces = self.forcing.hydrodynamic_forces(u, self.states(), internal_inertia=False)
+        # eq. (7): for free and axis bodies the penalty part only (the internal fluid's
+        # inertia rho_f V a is lagged below); fixed and prescribed ones get d/dt rho_f int lambda u
+        forces = self.forcing.hydrodynamic_forces(u, self.states(), internal_inertia=~self.responsive)
         self.timings["forces"] += time.perf_counter() - t0
         for b, (f, t) in enumerate(forces):
             self.hydro_force[b, :self.dim] = np.asarray(f)[:self.dim]
@@ -189,7 +201,7 @@ class ImmersedBodies:
                 self.hydro_torque[b, 2] = t[-1]
             else:
                 self.hydro_torque[b] = t[:3]
-        if self.dem is None or dt <= 0:
+        if self.dem is None or dt <= 0 or self.kinematic:
             return
         r = self.rigid
         extra = self.mass_factor - 1.0                         # C_v rho_f / rho_s

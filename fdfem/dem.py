@@ -422,8 +422,11 @@ class DemSystem:
         if self.fast:
             self._advance_fast(n, h)
         else:
-            for _ in range(n):
+            t0 = self.time
+            for k in range(n):
+                self.time = t0 + k * h      # prescribed bodies move with v, w at mid-sub-step
                 self._step_python(h)
+            self.time = t0
         self.time += dt_fluid
         self.steps_taken += n
         return n

@@ -395,14 +395,15 @@ class ImmersedForcing:
         return self.comm.allreduce(err, op=MPI.MAX)
 
     def hydrodynamic_forces(self, u_fluid: fem.Function, bodies: typing.Sequence[BodyState] | None = None,
-                            internal_inertia: bool = True) -> list[tuple[np.ndarray, np.ndarray]]:
+                            internal_inertia: bool | np.ndarray = True) -> list[tuple[np.ndarray, np.ndarray]]:
         """(F, T) on each body of the last update: eq. (7) plus internal-fluid inertia.
 
         F = rho_f sum_K gamma/dt (u - u_ib)|_K  (= -rho_f sum s |K|) + d/dt rho_f int lambda u,
         T likewise with (x - c) x, about the centre c of each body (``bodies``; the origin
         if not given).  Reduced over ranks; 2D torque is a scalar in a 1-vector.
-        ``internal_inertia=False`` leaves out the d/dt term (the driver then treats the
-        fluid inside a free body as moving rigidly with it, implicitly: fdfem.coupling).
+        ``internal_inertia=False`` (or False for some bodies, a boolean per body) leaves out
+        the d/dt term (the driver then treats the fluid inside a free body as moving rigidly
+        with it, implicitly: fdfem.coupling).
         """
         u_fluid = self._as_own(u_fluid)
         if u_fluid is not self._u:
@@ -425,9 +426,10 @@ class ImmersedForcing:
         out = []
         momentum = rho * total[:, g + nrot:]
         dmom = np.zeros_like(momentum)
-        if (internal_inertia and not self.steady and self._previous_momentum is not None
+        if (not self.steady and self._previous_momentum is not None
                 and self._previous_momentum.shape == momentum.shape):
-            dmom = (momentum - self._previous_momentum) / float(self.dt.value)
+            keep = np.broadcast_to(np.asarray(internal_inertia, dtype=bool), (len(momentum),))
+            dmom = keep[:, None] * (momentum - self._previous_momentum) / float(self.dt.value)
         self._previous_momentum = momentum
         for b in range(len(self._bodies)):
             c = np.zeros(3) if bodies is None else np.resize(bodies[b].centre, 3)

@@ -213,7 +213,7 @@ class Simulation(_SteppedRun):
     def _bodies_before(self) -> None:
         if self.bodies is not None:
             t0 = time.perf_counter()
-            self.bodies.before_fluid_step(self.solver.u)
+            self.bodies.before_fluid_step(self.solver.u, self.scene.time.dt)
             self.timings["bodies"] += time.perf_counter() - t0
 
     def _bodies_after(self, dt: float) -> None:

@@ -28,13 +28,12 @@ def test_oscillating_cylinder_cells_follow_and_mass_balance():
     checks = []
     forms = {}
     sim = Simulation(scene)
-    # the poses of the coming step: before_fluid_step builds the colour function at them
-    placed = [sim.bodies.states()[0]]
 
     def record(sim):                   # after every step
         solver, colour, md = sim.solver, sim.bodies.colour, sim.mesh_data
-        body = placed[0]               # the pose this step's colour function was built at
-        placed[0] = sim.bodies.states()[0]
+        # prescribed bodies are moved before the fluid step: the colour function, u_ib
+        # and u are all at t^{n+1}
+        body = sim.bodies.states()[0]
         mesh = solver.mesh
         comm = mesh.comm
         if not forms:
@@ -59,7 +58,7 @@ def test_oscillating_cylinder_cells_follow_and_mass_balance():
         sdf = body.shape.signed_distance(body.pose.to_body(colour.centroids[own]))
         far = comm.allreduce(float(np.max(np.abs(sdf) / colour.diameters[own])) if len(own)
                              else 0.0, op=MPI.MAX)
-        checks.append(dict(y=float(body.pose.position[1]), flux_in=val["in"], flux_out=val["out"],
+        checks.append(dict(t=solver.t, y=float(body.pose.position[1]), flux_in=val["in"], flux_out=val["out"],
                            div=np.sqrt(val["div"] / val["grad"]), area=val["lam"],
                            y_lam=val["lam_y"] / val["lam"], far=far))
 
@@ -69,6 +68,8 @@ def test_oscillating_cylinder_cells_follow_and_mass_balance():
     assert ys.max() - ys.min() > 0.04                       # the body really moved
     R = 0.05
     for c in checks:
+        # the prescribed path y = 0.2 + 0.05 sin(2 pi t), integrated by the DEM sub-steps
+        assert abs(c["y"] - (0.2 + 0.05 * np.sin(2 * np.pi * c["t"]))) < 1e-4, c
         assert abs(c["y_lam"] - c["y"]) < 0.002, c           # colour centroid = body centre
         assert abs(c["area"] / (np.pi * R ** 2) - 1) < 0.02, c
         assert c["far"] <= 1.0, c                             # interface cells cut the surface
