@@ -12,10 +12,14 @@ Parts:
   the solver's assembly + solve time); ``motion_s`` is the rest of the coupling (body
   states, DEM sub-steps), not in ``ib_fraction``.  Goal: IB <= 25 % of the fluid step
   for one body.
-* ``accuracy``: DFG error against wall time, immersed (demos/dfg-2d-1-immersed.toml over
-  refine_h) next to body-fitted (demos/dfg-2d-1.toml over h_cylinder).  The steady 2D-1
-  case stands in for 2D-2 here (a 2D-2 level costs minutes to hours on the shared
-  machine); the 2D-2 figures measured once are in docs/method.md.
+* ``accuracy``: DFG 2D-1 (steady) Cd error against wall time, immersed
+  (demos/dfg-2d-1-immersed.toml over refine_h) next to body-fitted (demos/dfg-2d-1.toml
+  over h_cylinder).
+* ``shedding``: DFG 2D-2 (Re 100) St and Cd_max error against wall time per simulated
+  second, immersed (demos/dfg-2d-2-immersed.toml, projection, dt 0.0025, over refine_h
+  and reconstruction order 0/1/2, run by ``fdfem.sweep`` into OUT/immersed-dfg2d2/,
+  resumable) next to the body-fitted rows of bench/bench_fluid.py (its CSV, same scheme
+  and dt; run that first).  ~1 h on one core.
 
 Writes ``bench/out/immersed.csv`` (and ``immersed.png``); the load average is recorded
 with each row because the machine is shared.
@@ -107,26 +111,92 @@ def accuracy(levels: list[float]) -> list[dict]:
     return rows
 
 
+def shedding(levels: list[float], out: Path) -> list[dict]:
+    """Immersed DFG 2D-2 over refine_h x order (a resumable sweep) and the body-fitted
+    rows of bench_fluid (projection, dt 0.0025, 1 rank)."""
+    from fdfem.sweep import sweep
+    ref = benchmarks()["dfg_cylinder"]["2D-2"]["refined"]
+    rows = []
+    results = sweep(DEMOS / "dfg-2d-2-immersed.toml",
+                    {"mesh.params.refine_h": levels, "immersed.reconstruction_order": [0, 1, 2],
+                     "time.scheme": ["projection"], "time.dt": [0.0025]},
+                    out=out / "immersed-dfg2d2")
+    for r in results:
+        q = r.get("quantities") or {}
+        if "St" not in q:
+            continue
+        p = r["params"]
+        rows.append(dict(part="shedding", method="immersed",
+                         case=f"DFG 2D-2 immersed h={p['mesh.params.refine_h']} "
+                              f"order={p['immersed.reconstruction_order']}",
+                         h=p["mesh.params.refine_h"], order=p["immersed.reconstruction_order"],
+                         dofs=r["dofs"], ranks=r["ranks"], St=q["St"], Cd_max=q["Cd_max"],
+                         Cl_max=q["Cl_max"], St_error=q["St"] / ref["St"] - 1,
+                         Cd_max_error=q["Cd_max"] / ref["Cd_max"] - 1,
+                         wall_per_sim_s=r["wall_time"] / r["scene_as_run"]["time"]["t_end"]))
+    fluid_csv = out / "fluid_dfg2d2.csv"
+    if fluid_csv.exists():
+        with open(fluid_csv, newline="") as f:
+            for r in csv.DictReader(f):
+                if r["scheme"] == "projection" and float(r["dt"]) == 0.0025 and r["ranks"] == "1":
+                    rows.append(dict(part="shedding", method="bodyfitted",
+                                     case=f"DFG 2D-2 body-fitted h_cylinder={r['h_cylinder']}",
+                                     h=float(r["h_cylinder"]), dofs=int(r["dofs"]), ranks=1,
+                                     St=float(r["St"]), Cd_max=float(r["Cd_max"]),
+                                     Cl_max=float(r["Cl_max"]), St_error=float(r["St_err"]),
+                                     Cd_max_error=float(r["Cd_max_err"]),
+                                     wall_per_sim_s=float(r["wall_per_sim_s"])))
+    return rows
+
+
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     acc = [r for r in rows if r["part"] == "accuracy"]
-    if not acc:
+    shed = [r for r in rows if r["part"] == "shedding"]
+    if not acc and not shed:
         return
-    fig, ax = plt.subplots(figsize=(5, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    ax = axes[0]
     for method, marker in (("immersed", "o-"), ("bodyfitted", "s-")):
         sel = [r for r in acc if method in r["case"]]
         ax.loglog([r["wall_s"] for r in sel], [abs(r["Cd_error"]) for r in sel], marker, label=method)
-    ax.set_xlabel("wall time [s]"), ax.set_ylabel("|Cd error| (DFG 2D-1)"), ax.legend()
+    ax.set_xlabel("wall time [s]"), ax.set_ylabel("|Cd error| (DFG 2D-1, steady)"), ax.legend()
+    for ax, key in ((axes[1], "St_error"), (axes[2], "Cd_max_error")):
+        for order, marker in ((0, "v-"), (1, "^-"), (2, "o-")):
+            sel = sorted((r for r in shed if r["method"] == "immersed" and r["order"] == order),
+                         key=lambda r: r["wall_per_sim_s"])
+            ax.loglog([r["wall_per_sim_s"] for r in sel], [max(abs(r[key]), 1e-5) for r in sel],
+                      marker, label=f"immersed, order {order}")
+        sel = sorted((r for r in shed if r["method"] == "bodyfitted"), key=lambda r: r["wall_per_sim_s"])
+        ax.loglog([r["wall_per_sim_s"] for r in sel], [max(abs(r[key]), 1e-5) for r in sel],
+                  "ks-", label="body-fitted")
+        ax.axhline(0.01, color="grey", lw=0.8, ls="--")
+        ax.set_xlabel("wall time per simulated second [s]")
+        ax.set_ylabel(f"|{key.replace('_error', '')} error| (DFG 2D-2, projection)")
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 
 
+def _numbers(row: dict) -> dict:
+    """A CSV row with its numeric fields as numbers again (empty fields dropped)."""
+    out = {}
+    for k, v in row.items():
+        if v in ("", None):
+            continue
+        try:
+            out[k] = float(v)
+        except ValueError:
+            out[k] = v
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--parts", nargs="+", default=["overhead", "accuracy"],
-                    choices=["overhead", "accuracy"])
+    ap.add_argument("--parts", nargs="+", default=["overhead", "accuracy", "shedding"],
+                    choices=["overhead", "accuracy", "shedding"])
     ap.add_argument("--levels", type=float, nargs="+", default=[0.01, 0.005, 0.0025])
     ap.add_argument("--out", default=str(HERE / "out"))
     args = ap.parse_args()
@@ -135,9 +205,15 @@ def main() -> None:
         rows += overhead()
     if "accuracy" in args.parts:
         rows += accuracy(args.levels)
+    if "shedding" in args.parts:
+        rows += shedding(args.levels, Path(args.out))
     if MPI.COMM_WORLD.rank == 0:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
+        if (out / "immersed.csv").exists():         # keep the rows of the parts not rerun
+            with open(out / "immersed.csv", newline="") as f:
+                kept = [r for r in csv.DictReader(f) if r.get("part") not in args.parts]
+            rows = [_numbers(r) for r in kept] + rows
         keys = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("part", "case"), k))
         with open(out / "immersed.csv", "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=keys)

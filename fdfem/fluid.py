@@ -681,7 +681,20 @@ class ProjectionSolver(FluidSolver):
         return ufl.inner(lhs, test) * ufl.dx, ufl.inner(rhs, test) * ufl.dx
 
     def _solve(self, ksp: PETSc.KSP, b: PETSc.Vec, x: fem.Function, what: str) -> None:
+        x0 = x.vector.copy() if what == "momentum" else None
         ksp.solve(b, x.vector)
+        if ksp.getConvergedReason() < 0 and what == "momentum" and ksp.getType() != "preonly":
+            # the forcing's gamma/dt can make ILU-preconditioned BiCGStab stall (seen with
+            # order-0 forcing at D/20): go on with a direct solve of this sub-problem
+            log.warning("fluid momentum solve: KSP reason %d at t = %.6g with %s/%s; "
+                        "using LU (MUMPS) for the momentum step from now on",
+                        ksp.getConvergedReason(), self.t, ksp.getType(), ksp.getPC().getType())
+            ksp.setType("preonly")
+            ksp.setInitialGuessNonzero(False)
+            ksp.getPC().setType("lu")
+            ksp.getPC().setFactorSolverType("mumps")
+            x0.copy(x.vector)
+            ksp.solve(b, x.vector)
         if ksp.getConvergedReason() < 0:
             raise RuntimeError(f"fluid {what} solve failed at t = {self.t:.6g}: KSP reason "
                                f"{ksp.getConvergedReason()}")

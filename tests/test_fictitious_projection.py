@@ -27,3 +27,27 @@ def test_dfg_2d_1_immersed_marched_by_the_projection_scheme():
     assert abs(q["Cd"] / ref - 1) < 0.005, q["Cd"]
     assert abs(q["Cl"]) < 0.1, q["Cl"]                   # O(1e-2); garbage would be O(1e2)
     assert q["ib_residual"] < 0.05 * 0.3, q["ib_residual"]
+
+
+def test_stalled_momentum_solve_falls_back_to_lu():
+    """A Krylov momentum solve that fails (here: forced by max_it = 1) is redone by LU
+    and the run goes on with the same answer (to the Krylov tolerance)."""
+    import numpy as np
+    from petsc4py import PETSc
+
+    sets = ["mesh.params.refine_h=0.01", "time.scheme='projection'", "time.dt=0.02",
+            "time.t_end=0.1"]
+    runs = []
+    opts = PETSc.Options()
+    for max_it in (None, 1):
+        if max_it is not None:
+            opts["fluid_momentum_ksp_max_it"] = max_it
+        try:
+            sim = Simulation(load_scene(DEMOS / "dfg-2d-1-immersed.toml", sets))
+            sim.run(progress=False)
+        finally:
+            opts.delValue("fluid_momentum_ksp_max_it")
+        runs.append((sim.solver.u.x.array.copy(), sim.solver._ksp1.getType()))
+    (u_krylov, kind_krylov), (u_lu, kind_lu) = runs
+    assert kind_krylov == "bcgs" and kind_lu == "preonly"
+    assert np.allclose(u_lu, u_krylov, rtol=0, atol=1e-6 * np.abs(u_krylov).max())
