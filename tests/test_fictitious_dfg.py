@@ -41,16 +41,20 @@ def test_dfg_2d_1_immersed_fine(order, tol):
 
 
 @pytest.mark.slow
-def test_dfg_2d_2_immersed_strouhal():
-    """Vortex shedding at Re = 100, the scene's level (D/20, 21.4k dofs, 1000 steps):
-    measured St +1.5 %, Cd_max -2.6 %, Cl_max -7.0 % (the 1 % goal for St is not met
-    at this level; see docs/method.md)."""
-    q = Simulation(load_scene(DEMOS / "dfg-2d-2-immersed.toml")).run(progress=False)["quantities"]
+@pytest.mark.parametrize("refine_h, tol_st, tol_cd, cl_range", [
+    (0.005, 0.015, 0.04, (0.85, 1.0)),      # the scene's level, D/20: +0.98 %, -2.9 %, 0.906
+    (0.0025, 0.01, 0.01, (0.98, 1.01)),     # D/40: +0.13 %, -0.04 %, 1.0010 (the 1 % goal)
+])
+def test_dfg_2d_2_immersed_strouhal(refine_h, tol_st, tol_cd, cl_range):
+    """Vortex shedding at Re = 100, projection scheme, dt 0.0025, statistics over t in
+    [3, 5]: St and Cd_max against the refined values, Cl_max in a range."""
+    scene = load_scene(DEMOS / "dfg-2d-2-immersed.toml", [f"mesh.params.refine_h={refine_h}"])
+    q = Simulation(scene).run(progress=False)["quantities"]
     ref = _dfg("2D-2")
     assert q["periods"] >= 4
-    assert abs(q["St"] / ref["St"] - 1) < 0.02, q["St"]
-    assert abs(q["Cd_max"] / ref["Cd_max"] - 1) < 0.04, q["Cd_max"]
-    assert abs(q["Cl_max"] / ref["Cl_max"] - 1) < 0.10, q["Cl_max"]
+    assert abs(q["St"] / ref["St"] - 1) < tol_st, q["St"]
+    assert abs(q["Cd_max"] / ref["Cd_max"] - 1) < tol_cd, q["Cd_max"]
+    assert cl_range[0] <= q["Cl_max"] <= cl_range[1], q["Cl_max"]
 
 
 def test_eq7_force_equals_momentum_residual_force():
@@ -95,11 +99,14 @@ def test_eq7_force_equals_momentum_residual_force():
 
 
 @pytest.mark.slow
-def test_sphere_channel_3d_against_body_fitted():
-    """3D, D/4 near the sphere (coarse): immersed drag against the body-fitted twin.
-    Measured Cd 9.91 (immersed, order 2, 12.1k dofs) vs 7.87 (body-fitted, 9.2k dofs):
-    +26 %; the interface band is a quarter of the diameter at this level."""
-    imm = Simulation(load_scene(DEMOS / "sphere-channel-3d.toml")).run(progress=False)
-    bf = Simulation(load_scene(DEMOS / "sphere-channel-3d-bodyfitted.toml")).run(progress=False)
+@pytest.mark.parametrize("h, low, high", [(0.0125, 1.03, 1.10), (0.00833, 1.0, 1.03)])
+def test_sphere_channel_3d_against_body_fitted(h, low, high):
+    """3D immersed sphere against the body-fitted twin on the same cell size near the
+    sphere, both marched by the projection scheme: measured +6.7 % at D/8 (the scene),
+    +1.4 % at D/12 (+25.9 % at D/4)."""
+    imm = Simulation(load_scene(DEMOS / "sphere-channel-3d.toml",
+                                [f"mesh.params.refine_h={h}"])).run(progress=False)
+    bf = Simulation(load_scene(DEMOS / "sphere-channel-3d-bodyfitted.toml",
+                               [f"mesh.params.h_sphere={h}"])).run(progress=False)
     ratio = imm["quantities"]["Cd"] / bf["quantities"]["Cd"]
-    assert 1.0 < ratio < 1.35, ratio
+    assert low < ratio < high, ratio
