@@ -98,7 +98,7 @@ def test_cylinder_touching_wall_falls_back():
 
 def test_re1000_short_run_finite():
     scene = load_scene(DEMOS / "vortex-street.toml",
-                       ["flow.reynolds=1000", "time.t_end=0.5", "time.dt=0.05",
+                       ["flow.reynolds=1000", "time.scheme='coupled'", "time.t_end=0.5", "time.dt=0.05",
                         "mesh.params.refine_h=0.1", "mesh.params.h_wake=0.4"])
     sim = Simulation(scene)
     sim.run(progress=False)
