@@ -10,12 +10,17 @@ HFDIB) and in the mesh (``demos/vortex-street-bodyfitted.toml``), against the Ro
     mpirun -n 2 .venv/bin/python demos/vortex_street_sweep.py --out results/vortex-street
     .venv/bin/python demos/vortex_street_sweep.py --re 100 --set time.t_end=40 --set analysis.start=25
 
-Each run is a full unsteady simulation (minutes); run it once in the background.
-The figures in docs/method.md were measured at a coarse level (D/10), with
+Each run is a full unsteady simulation (3-10 minutes at the scenes' D/20); run it
+once in the background.  The figures in docs/method.md (docs/figures/vortex_street.png)
+are the scenes as shipped, run by ``fdfem.sweep`` (one process per case, resumable) and
+collected here:
 
-    --set mesh.h=1.5 --set mesh.params.h_wake=0.4 --set time.dt=0.05 --set time.t_end=50
-    --set analysis.start=30, and --set mesh.params.refine_h=0.1 (immersed) /
-    --set mesh.params.h_cylinder=0.1 (body-fitted), one process per method.
+    .venv/bin/python -m fdfem.sweep demos/vortex-street.toml \
+        --set flow.reynolds=100,200,300,500,1000 --out results/vs-immersed
+    .venv/bin/python -m fdfem.sweep demos/vortex-street-bodyfitted.toml \
+        --set flow.reynolds=100,200,300,500,1000 --out results/vs-bodyfitted
+    .venv/bin/python demos/vortex_street_sweep.py --from-sweeps results/vs-immersed \
+        results/vs-bodyfitted --out results/vortex-street
 """
 from __future__ import annotations
 
@@ -79,23 +84,53 @@ def main() -> None:
                     choices=["immersed", "bodyfitted"])
     ap.add_argument("--set", action="append", default=[], help="scene override, both scenes")
     ap.add_argument("--out", default="results/vortex-street")
+    ap.add_argument("--from-sweeps", nargs=2, metavar=("IMMERSED", "BODYFITTED"),
+                    help="run nothing: collect the cases of two fdfem.sweep folders")
     args = ap.parse_args()
     out = Path(args.out)
+    if args.from_sweeps:
+        rows = collect(*args.from_sweeps)
+        write_csv(rows, out)
+        plot(rows, out / "vortex_street.png")
+        return
     rows = []
     for re in args.re:
         for method in args.methods:
             rows.append(run_one(re, method, args.set))
-            if MPI.COMM_WORLD.rank == 0:          # write as we go: runs are long
-                out.mkdir(parents=True, exist_ok=True)
-                with open(out / "vortex_street.csv", "w", newline="") as f:
-                    w = csv.DictWriter(f, fieldnames=list(rows[0]) + ["St_roshko", "St_williamson"])
-                    w.writeheader()
-                    for r in rows:
-                        w.writerow(dict(r, St_roshko=round(strouhal_roshko(r["Re"]), 5),
-                                        St_williamson=round(strouhal_williamson(r["Re"]), 5)
-                                        if r["Re"] < 180 else ""))
+            write_csv(rows, out)                 # as we go: runs are long
     if MPI.COMM_WORLD.rank == 0:
         plot(rows, out / "vortex_street.png")
+
+
+def collect(immersed: str, bodyfitted: str) -> list[dict]:
+    """Rows from the summaries of two ``fdfem.sweep`` folders over flow.reynolds; a run
+    whose forces blew up (|Cd_mean| > 100) is reported as diverged (NaN)."""
+    import json
+    rows = []
+    for method, folder in (("immersed", immersed), ("bodyfitted", bodyfitted)):
+        for path in sorted(Path(folder).glob("case-*/summary.json")):
+            s = json.loads(path.read_text())
+            q = s["quantities"]
+            ok = abs(q.get("Cd_mean", math.nan)) < 100
+            rows.append(dict(Re=float(s["scene_as_run"]["flow"]["reynolds"]), method=method,
+                             St=q.get("St", math.nan) if ok else math.nan,
+                             Cd_mean=q.get("Cd_mean", math.nan) if ok else math.nan,
+                             periods=q.get("periods", 0.0), dofs=s["dofs"],
+                             wall=round(s["wall_time"], 1), ranks=s.get("ranks", 1)))
+    return sorted(rows, key=lambda r: (r["Re"], r["method"]))
+
+
+def write_csv(rows: list[dict], out: Path) -> None:
+    """OUT/vortex_street.csv with the correlations next to each row (rank 0)."""
+    if MPI.COMM_WORLD.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "vortex_street.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]) + ["St_roshko", "St_williamson"])
+            w.writeheader()
+            for r in rows:
+                w.writerow(dict(r, St_roshko=round(strouhal_roshko(r["Re"]), 5),
+                                St_williamson=round(strouhal_williamson(r["Re"]), 5)
+                                if r["Re"] < 180 else ""))
 
 
 if __name__ == "__main__":
