@@ -470,3 +470,29 @@ def test_real_cavity_sweep_through_the_command_line(tmp_path):
     assert again.stderr.count("finished before, skipped") == 4
     assert (out / rows[0]["case"] / "summary.json").stat().st_mtime_ns == mtime
     assert (out / "ux_0_vs_mesh.h.png").stat().st_size > 1000
+
+
+def test_vortex_street_collects_two_sweeps(tmp_path):
+    """demos/vortex_street_sweep.py --from-sweeps: one row per case and method, sorted by
+    Re, a blown-up run (|Cd_mean| > 100) reported as NaN, the correlations in the CSV."""
+    spec = importlib.util.spec_from_file_location(
+        "vortex_street_sweep", Path(__file__).resolve().parent.parent / "demos" / "vortex_street_sweep.py")
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    values = {"imm": {300: (0.22, 1.34), 100: (0.1715, 1.386)},
+              "bf": {100: (0.171, 1.403), 300: (0.2119, 1e9)}}
+    for method, runs in values.items():
+        for k, (re, (st, cd)) in enumerate(runs.items()):
+            case = tmp_path / method / f"case-{k:03d}-flow.reynolds={re}"
+            case.mkdir(parents=True)
+            case.joinpath("summary.json").write_text(json.dumps(
+                {"scene_as_run": {"flow": {"reynolds": re}}, "dofs": 10, "wall_time": 1.0,
+                 "ranks": 1, "quantities": {"St": st, "Cd_mean": cd, "periods": 5.0}}))
+    rows = demo.collect(str(tmp_path / "imm"), str(tmp_path / "bf"))
+    assert [(r["Re"], r["method"]) for r in rows] == [
+        (100.0, "bodyfitted"), (100.0, "immersed"), (300.0, "bodyfitted"), (300.0, "immersed")]
+    assert rows[1]["St"] == 0.1715 and math.isnan(rows[2]["St"]) and math.isnan(rows[2]["Cd_mean"])
+    demo.write_csv(rows, tmp_path / "out")
+    with open(tmp_path / "out" / "vortex_street.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    assert abs(float(table[0]["St_roshko"]) - 0.212 * (1 - 21.2 / 100)) < 1e-4
