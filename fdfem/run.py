@@ -81,6 +81,10 @@ def main(argv: list[str] | None = None) -> int:
         if comm_rank() == 0:
             print(f"fdfem: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except FloatingPointError as err:      # a diverged run: nothing is kept
+        if comm_rank() == 0:
+            print(f"fdfem: error: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:   # before the time loop (which stops cleanly by itself)
         if comm_rank() == 0:
             print("fdfem: interrupted before the run started; nothing written", file=sys.stderr)

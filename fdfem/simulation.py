@@ -133,6 +133,9 @@ class _SteppedRun:
         pass
 
 
+DIVERGED = 1e4        # a velocity this many times flow.velocity is a blow-up, not a flow
+
+
 class Simulation(_SteppedRun):
     """A fluid scene (optionally with immersed bodies) ready to run."""
 
@@ -199,9 +202,23 @@ class Simulation(_SteppedRun):
             self._bodies_before()
             self.solver.step()
         self._bodies_after(0.0 if steady else self.scene.time.dt)
-        if not np.isfinite(self.solver.u.x.array).all():
-            raise FloatingPointError(f"the velocity is not finite at t = {self.solver.t:.6g}; "
-                                     "reduce time.dt or refine the mesh")
+        self._check_blow_up()
+
+    def _check_blow_up(self) -> None:
+        """Stop a diverged run (collective): a velocity that is not finite or above
+        DIVERGED x flow.velocity, on any rank, ends the run on every rank."""
+        u = self.solver.u.x.array
+        local = np.array([np.abs(u).max() if len(u) else 0.0])
+        if not np.isfinite(local[0]):
+            local[0] = np.inf
+        peak = np.zeros(1)
+        self.comm.Allreduce(local, peak, op=MPI.MAX)
+        limit = DIVERGED * self.scene.flow.velocity
+        if not peak[0] <= limit:
+            raise FloatingPointError(
+                f"the flow diverged at t = {self.solver.t:.6g}: max |u| = {peak[0]:.3g} > "
+                f"{DIVERGED:g} x flow.velocity; reduce time.dt, refine the mesh, raise "
+                "immersed.reconstruction_order or set numerics.supg = true")
 
     def _record(self) -> None:
         if self.scene.time.scheme == "steady" and self.steps_done == 0:
