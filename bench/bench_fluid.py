@@ -176,10 +176,11 @@ def main() -> None:
                         w.writeheader()
                         w.writerows(rows)
     plot(rows, args.out.with_suffix(".png"))
-    ok = [r for r in rows if abs(r["St_err"]) < 0.01 and abs(r["Cd_max_err"]) < 0.01]
+    ok = [r for r in rows if abs(r["St_err"]) < 0.01 and abs(r["Cd_max_err"]) < 0.01
+          and 0.98 <= r["Cl_max"] <= 1.01]                  # the goal
     for ranks in sorted({r["ranks"] for r in ok}):
         best = min((r for r in ok if r["ranks"] == ranks), key=lambda r: r["wall_per_sim_s"])
-        print(f"fastest within 1 % on {ranks} rank(s): {best['scheme']} level {best['level']} "
+        print(f"fastest with St, Cd_max within 1 % and Cl_max in [0.98, 1.01] on {ranks} rank(s): {best['scheme']} level {best['level']} "
               f"dt {best['dt']} ({best['dofs']} dofs): {best['wall_per_sim_s']:.1f} s per simulated "
               f"second, {PEER['wall_per_sim_s'] / best['wall_per_sim_s']:.1f}x faster than the peer")
     top = max(args.levels)
