@@ -1,6 +1,6 @@
 """`make bench`: every benchmark in turn, each writing its CSV (and PNG) to bench/out/.
 
-    .venv/bin/python bench/run_all.py            # all (long: the fluid table takes ~1-2 h)
+    .venv/bin/python bench/run_all.py            # all (long: the fluid table ~2 h, immersed ~1.5 h)
     .venv/bin/python bench/run_all.py --quick    # reduced versions (minutes)
 
 Benchmarks record ratios and per-step times next to the load average they saw (the
@@ -26,7 +26,8 @@ QUICK = {
     "dem": ["bench_dem.py", "--counts", "1000", "--t-end", "0.01"],
     "colour": ["bench_colour.py", "--quick"],
     "immersed": ["bench_immersed.py", "--parts", "overhead"],
-    "fluid": ["bench_fluid.py", "--levels", "0", "1", "--ranks", "1", "--schemes", "coupled"],
+    "fluid": ["bench_fluid.py", "--levels", "0", "1", "--ranks", "1", "--schemes", "projection",
+              "--dts", "0.005", "--out", str(HERE / "out" / "fluid_dfg2d2_quick.csv")],
 }
 
 
