@@ -162,10 +162,10 @@ class ImmersedBodies:
     def before_fluid_step(self, u, dt: float = 0.0) -> None:
         """Colour function, cell lists and u_ib (collective) at the current poses, or, for
         kinematic bodies, at the poses and velocities of t + dt (moved here)."""
-        t0 = time.perf_counter()
         if self.kinematic and self.dem is not None and dt > 0:
             self.dem.advance(dt)
             self.rigid.apply_prescribed(self.dem.time)
+        t0 = time.perf_counter()
         states = self.states()
         if self.moving or not self._placed:
             self.cells = self.colour.update([(s.shape, s.pose) for s in states])
