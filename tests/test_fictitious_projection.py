@@ -47,7 +47,10 @@ def test_stalled_momentum_solve_falls_back_to_lu():
             sim.run(progress=False)
         finally:
             opts.delValue("fluid_momentum_ksp_max_it")
-        runs.append((sim.solver.u.x.array.copy(), sim.solver._ksp1.getType()))
-    (u_krylov, kind_krylov), (u_lu, kind_lu) = runs
+        # partition-independent results: two runs in one MPI job may partition differently
+        runs.append((np.array(sim.series()["Cd"]), sim.solver.u.vector.norm(),
+                     sim.solver._ksp1.getType()))
+    (cd_krylov, norm_krylov, kind_krylov), (cd_lu, norm_lu, kind_lu) = runs
     assert kind_krylov == "bcgs" and kind_lu == "preonly"
-    assert np.allclose(u_lu, u_krylov, rtol=0, atol=1e-6 * np.abs(u_krylov).max())
+    assert np.allclose(cd_lu, cd_krylov, rtol=1e-5, atol=1e-8), (cd_lu, cd_krylov)
+    assert abs(norm_lu / norm_krylov - 1) < 1e-6
