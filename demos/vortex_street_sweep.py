@@ -47,11 +47,7 @@ def run_one(re: float, method: str, sets: list[str]) -> dict:
     scene = load_scene(HERE / name, [f"flow.reynolds={re}"] + sets)
     t0 = time.perf_counter()
     summary = Simulation(scene).run(progress=False)
-    q, dofs = summary["quantities"], summary["dofs"]
-    wall = time.perf_counter() - t0
-    row = dict(Re=re, method=method, St=q.get("St", math.nan), Cd_mean=q.get("Cd_mean", math.nan),
-               periods=q.get("periods", 0.0), dofs=dofs, wall=round(wall, 1),
-               ranks=MPI.COMM_WORLD.size)
+    row = row_of(re, method, summary, time.perf_counter() - t0)
     log.info("Re %g %s: St %.4f Cd_mean %.4f (%d periods, %d dofs, %.0f s)", re, method,
              row["St"], row["Cd_mean"], row["periods"], dofs, wall)
     return row
@@ -102,21 +98,25 @@ def main() -> None:
         plot(rows, out / "vortex_street.png")
 
 
+def row_of(re: float, method: str, summary: dict, wall: float) -> dict:
+    """One CSV row from a run's summary; a run whose forces blew up (|Cd_mean| > 100,
+    summaries written before runs stopped at a blow-up) is reported as diverged (NaN)."""
+    q = summary["quantities"]
+    ok = abs(q.get("Cd_mean", math.nan)) < 100
+    return dict(Re=float(re), method=method, St=q.get("St", math.nan) if ok else math.nan,
+                Cd_mean=q.get("Cd_mean", math.nan) if ok else math.nan,
+                periods=q.get("periods", 0.0), dofs=summary["dofs"], wall=round(wall, 1),
+                ranks=summary.get("ranks", 1))
+
+
 def collect(immersed: str, bodyfitted: str) -> list[dict]:
-    """Rows from the summaries of two ``fdfem.sweep`` folders over flow.reynolds; a run
-    whose forces blew up (|Cd_mean| > 100) is reported as diverged (NaN)."""
+    """Rows from the summaries of two ``fdfem.sweep`` folders over flow.reynolds."""
     import json
     rows = []
     for method, folder in (("immersed", immersed), ("bodyfitted", bodyfitted)):
         for path in sorted(Path(folder).glob("case-*/summary.json")):
             s = json.loads(path.read_text())
-            q = s["quantities"]
-            ok = abs(q.get("Cd_mean", math.nan)) < 100
-            rows.append(dict(Re=float(s["scene_as_run"]["flow"]["reynolds"]), method=method,
-                             St=q.get("St", math.nan) if ok else math.nan,
-                             Cd_mean=q.get("Cd_mean", math.nan) if ok else math.nan,
-                             periods=q.get("periods", 0.0), dofs=s["dofs"],
-                             wall=round(s["wall_time"], 1), ranks=s.get("ranks", 1)))
+            rows.append(row_of(s["scene_as_run"]["flow"]["reynolds"], method, s, s["wall_time"]))
     return sorted(rows, key=lambda r: (r["Re"], r["method"]))
 
 
