@@ -95,16 +95,22 @@ def run_case(scheme: str, level: int, dt: float, ranks: int) -> dict:
 
 
 def read_rows(path: Path) -> list[dict]:
-    """Rows of an earlier run (numbers converted back from the CSV's text)."""
+    """Rows of a benchmark CSV with numbers as numbers again (int, float, else text);
+    empty fields are left out.  Also used by bench_immersed.py."""
     if not path.exists():
         return []
+
+    def number(value: str):
+        if value.lstrip("-").isdigit():
+            return int(value)
+        try:
+            return float(value)
+        except ValueError:
+            return value
+
     with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    for r in rows:
-        for key, value in r.items():
-            if key != "scheme":
-                r[key] = int(value) if value.lstrip("-").isdigit() else float(value)
-    return rows
+        return [{k: number(v) for k, v in r.items() if v not in ("", None)}
+                for r in csv.DictReader(f)]
 
 
 def plot(rows: list[dict], path: Path) -> None:

@@ -38,6 +38,8 @@ from fdfem.reference import benchmarks
 from fdfem.scene import load_scene, scene_from_dict
 from fdfem.simulation import Simulation
 
+from bench_fluid import read_rows          # bench/ is on sys.path when run as a script
+
 HERE = Path(__file__).resolve().parent
 DEMOS = HERE.parent / "demos"
 
@@ -134,18 +136,13 @@ def shedding(levels: list[float], out: Path) -> list[dict]:
                          Cl_max=q["Cl_max"], St_error=q["St"] / ref["St"] - 1,
                          Cd_max_error=q["Cd_max"] / ref["Cd_max"] - 1,
                          wall_per_sim_s=r["wall_time"] / r["scene_as_run"]["time"]["t_end"]))
-    fluid_csv = out / "fluid_dfg2d2.csv"
-    if fluid_csv.exists():
-        with open(fluid_csv, newline="") as f:
-            for r in csv.DictReader(f):
-                if r["scheme"] == "projection" and float(r["dt"]) == 0.0025 and r["ranks"] == "1":
-                    rows.append(dict(part="shedding", method="bodyfitted",
-                                     case=f"DFG 2D-2 body-fitted h_cylinder={r['h_cylinder']}",
-                                     h=float(r["h_cylinder"]), dofs=int(r["dofs"]), ranks=1,
-                                     St=float(r["St"]), Cd_max=float(r["Cd_max"]),
-                                     Cl_max=float(r["Cl_max"]), St_error=float(r["St_err"]),
-                                     Cd_max_error=float(r["Cd_max_err"]),
-                                     wall_per_sim_s=float(r["wall_per_sim_s"])))
+    for r in read_rows(out / "fluid_dfg2d2.csv"):
+        if r["scheme"] == "projection" and r["dt"] == 0.0025 and r["ranks"] == 1:
+            rows.append(dict(part="shedding", method="bodyfitted",
+                             case=f"DFG 2D-2 body-fitted h_cylinder={r['h_cylinder']}",
+                             h=r["h_cylinder"], dofs=r["dofs"], ranks=1, St=r["St"],
+                             Cd_max=r["Cd_max"], Cl_max=r["Cl_max"], St_error=r["St_err"],
+                             Cd_max_error=r["Cd_max_err"], wall_per_sim_s=r["wall_per_sim_s"]))
     return rows
 
 
@@ -180,19 +177,6 @@ def plot(rows: list[dict], path: Path) -> None:
     fig.savefig(path, dpi=120)
 
 
-def _numbers(row: dict) -> dict:
-    """A CSV row with its numeric fields as numbers again (empty fields dropped)."""
-    out = {}
-    for k, v in row.items():
-        if v in ("", None):
-            continue
-        try:
-            out[k] = float(v)
-        except ValueError:
-            out[k] = v
-    return out
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--parts", nargs="+", default=["overhead", "accuracy", "shedding"],
@@ -210,10 +194,8 @@ def main() -> None:
     if MPI.COMM_WORLD.rank == 0:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        if (out / "immersed.csv").exists():         # keep the rows of the parts not rerun
-            with open(out / "immersed.csv", newline="") as f:
-                kept = [r for r in csv.DictReader(f) if r.get("part") not in args.parts]
-            rows = [_numbers(r) for r in kept] + rows
+        # keep the rows of the parts not rerun
+        rows = [r for r in read_rows(out / "immersed.csv") if r.get("part") not in args.parts] + rows
         keys = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("part", "case"), k))
         with open(out / "immersed.csv", "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=keys)
