@@ -48,7 +48,7 @@ class ImmersedBodies:
     def __init__(self, scene: "Scene", mesh_data: "MeshData") -> None:
         from fdfem.ib.colour import ColourField
         from fdfem.dem.contact_law import ContactModel
-        from fdfem.dem.population import build_bodies
+        from fdfem.dem.population import build_bodies, collision_zone
         from fdfem.dem.system import DemSystem
         from fdfem.shapes.factory import make_shape
 
@@ -62,6 +62,8 @@ class ImmersedBodies:
         self.shapes = [make_shape(cfg, dim, name, sdf_cells=sdf, base_dir=base) for name, cfg in configs]
         self.rigid = build_bodies(scene, dim, shapes=self.shapes)
         self.volumes = np.array([s.mass_properties(1.0)[0] for s in self.shapes])
+        # the bodies' own radii (the DEM's rigid.radius of a disk includes half the collision zone)
+        self.radius = np.array([float(s.bounding_radius) for s in self.shapes])
         self.colour = ColourField(mesh_data.mesh, scene.immersed)
         self.forcing = None               # made by make_forcing on the solver's V
         from fdfem.dem.rigid import AXIS, FIXED, FREE
@@ -76,7 +78,7 @@ class ImmersedBodies:
             from fdfem.coupling.mesh_walls import MeshWall, wall_groups
             names = wall_groups(scene, mesh_data.groups) if scene.contact.enabled else []
             walls = [MeshWall(mesh_data.mesh, mesh_data.facet_tags, [mesh_data.tag(n) for n in names],
-                              "+".join(names))] if names else []
+                              "+".join(names), offset=0.5 * collision_zone(scene))] if names else []
             self.dem = DemSystem(self.rigid, ContactModel.from_config(scene.contact), walls,
                                  scene.gravity)
         self.peak_speed = np.zeros(len(self.names))   # max |v| over the recorded steps
@@ -154,7 +156,7 @@ class ImmersedBodies:
                 reach[b] = float(np.sqrt(np.einsum("cvi,cvi->cv", rel, rel).max()))
         total = np.zeros_like(reach)          # buffer reduction: pickled MAX fails on arrays of > 1 body
         self.colour.comm.Allreduce(reach, total, op=MPI.MAX)
-        reach = np.maximum(total, self.rigid.radius)
+        reach = np.maximum(total, self.radius)
         if self.dim == 2:
             volume = np.pi * reach ** 2
             return volume, 0.5 * volume * reach ** 2

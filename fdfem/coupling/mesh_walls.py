@@ -45,10 +45,14 @@ class MeshWall:
     side) and the unit normal pointing into the fluid, computed from the closest point
     (so edges and corners are handled).  ``velocity(points)`` is the velocity of the
     closest facet (zero until :meth:`set_velocity` gives a group one; ``moving`` says
-    whether any facet moves)."""
+    whether any facet moves).  ``offset`` moves the wall into the fluid for the DEM (the
+    collision zone, ``fdfem.dem.population.collision_zone``): the distance returned is
+    the facet's minus ``offset``."""
 
-    def __init__(self, mesh, facet_tags, tags: list[int], name: str = "walls") -> None:
+    def __init__(self, mesh, facet_tags, tags: list[int], name: str = "walls",
+                 offset: float = 0.0) -> None:
         self.name = name
+        self.offset = float(offset)
         comm: MPI.Comm = mesh.comm
         facets = np.concatenate([compat.facet_tag_lookup(facet_tags, t) for t in tags]) \
             if tags else np.zeros(0, np.int32)
@@ -109,7 +113,7 @@ class MeshWall:
         if self.tree is None:
             return np.full(len(p), np.inf), np.zeros_like(p)
         best_d, normal, _ = self._closest(p)
-        return best_d, normal
+        return best_d - self.offset, normal
 
     def _closest(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signed distance, inward normal (n, 3) and closest facet of points p (n, >= gdim)."""

@@ -16,7 +16,8 @@ from fdfem.dem.massprops import disk_mass_properties, sphere_mass_properties
 from fdfem.dem.rigid import BodySpec, RigidBodies
 from fdfem.scene.config import ConfigError
 
-__all__ = ["body_names", "scene_dimension", "lattice_sites", "build_bodies", "with_lattice_box"]
+__all__ = ["body_names", "scene_dimension", "lattice_sites", "build_bodies", "collision_zone",
+           "with_lattice_box"]
 
 
 def body_names(scene: Any) -> list[str]:
@@ -98,6 +99,26 @@ def _vector_of_time(components: Sequence[Any], where: str):
     return lambda t: [float(np.ravel(e(origin, t))[0]) for e in exprs]
 
 
+def collision_zone(scene: Any) -> float:
+    """``contact.collision_zone`` of a scene, checked: the DEM sees a disk or sphere of
+    radius r as r + zone / 2, so two bodies touch at a gap of ``zone`` (and, with the mesh
+    walls moved in by zone / 2, a body and a wall too).  It exists for the fluid: bodies
+    closer than about two cells to a wall or to each other close the fluid between them
+    off from the rest of the mesh, and the forcing then throws them about (docs/method.md,
+    "A collision zone"); the security zone of Glowinski et al. (2001) does the same."""
+    zone = float(getattr(scene.contact, "collision_zone", 0.0) or 0.0)
+    if zone <= 0:
+        return 0.0
+    if scene.mesh is None:
+        raise ConfigError("contact.collision_zone keeps the fluid between bodies resolved; "
+                          "a scene without a fluid mesh has none (set it to 0)")
+    for name, cfg in scene.body.items():
+        if cfg.shape not in ("sphere", "disk"):
+            raise ConfigError(f"contact.collision_zone applies to disks and spheres; body.{name} "
+                              f"is a '{cfg.shape}'")
+    return zone
+
+
 def build_bodies(scene: Any, dim: int, shapes: Optional[Sequence[Any]] = None) -> RigidBodies:
     """Rigid bodies of a scene: the ``[bodies]`` lattice population, then every
     ``[body.NAME]`` in order (spheres/disks exact; other shapes through fdfem.shapes).
@@ -105,6 +126,7 @@ def build_bodies(scene: Any, dim: int, shapes: Optional[Sequence[Any]] = None) -
     expensive ones (surface meshes) are not built twice; spheres/disks ignore theirs."""
     specs: list[BodySpec] = []
     base = Path(scene.source).parent if getattr(scene, "source", "") else None
+    zone = collision_zone(scene)
     pop = scene.bodies
     if pop.count:
         if (pop.shape == "disk") != (dim == 2):
@@ -127,7 +149,7 @@ def build_bodies(scene: Any, dim: int, shapes: Optional[Sequence[Any]] = None) -
         else:
             m, inertia = sphere_mass_properties(pop.radius, pop.density)
         for k, name in enumerate(body_names(scene)[:pop.count]):
-            specs.append(BodySpec(name, m, inertia, sites[k], pop.radius,
+            specs.append(BodySpec(name, m, inertia, sites[k], pop.radius + 0.5 * zone,
                                   velocity=jitter[k], motion=pop.motion))
     for name, cfg in scene.body.items():
         where = f"body.{name}"
@@ -139,7 +161,7 @@ def build_bodies(scene: Any, dim: int, shapes: Optional[Sequence[Any]] = None) -
                 inertia = np.eye(3) * izz
             else:
                 m, inertia = sphere_mass_properties(cfg.radius, cfg.density)
-            shape, radius = None, cfg.radius
+            shape, radius = None, cfg.radius + 0.5 * zone
         elif shapes is not None:
             shape = shapes[len(specs)]
             m, _, inertia = shape.mass_properties(cfg.density)

@@ -226,6 +226,9 @@ class ContactConfig:
     reference_velocity: float = param(
         1.0, "Hertz: impact speed [m/s] that sets the contact duration (DEM step)", gt=0)
     enabled: bool = param(True, "search contacts at all")
+    collision_zone: float = param(
+        0.0, "gap [m] at which contact begins, between two bodies and between a body and a "
+        "mesh wall (disks/spheres in a fluid; ~2 h keeps the fluid between them resolved)", ge=0)
 
 
 @dataclass

@@ -204,7 +204,7 @@ class Simulation(SteppedRun):
         out["E_bodies"] = out["E_trans"] + out["E_rot"]
         out["E_fluid"] = self._fluid_energy()
         out["E_total"] = out["E_bodies"] + out["E_fluid"]
-        out["min_pair_gap"] = float(pair_gaps(r.position[:, :d], r.radius).min())
+        out["min_pair_gap"] = float(pair_gaps(r.position[:, :d], b.radius).min())
         walls = [np.asarray(v) for k, v in row.items() if k.startswith("gap_")]
         out["min_wall_gap"] = float(np.min(walls)) if walls else float("inf")
         return {k: np.asarray(v) for k, v in out.items()}
@@ -327,14 +327,14 @@ class Simulation(SteppedRun):
         from fdfem.dem.integrator import FREE, MOTIONS
         rigid = self.bodies.rigid
         if len(self.bodies.names) == 2 and np.all(rigid.motion == FREE) and np.all(rigid.round):
-            return pair_quantities(self.body_series(), [float(r) for r in rigid.radius])
+            return pair_quantities(self.body_series(), [float(r) for r in self.bodies.radius])
         if len(self.bodies.names) != 1:
             return {}
         code = int(rigid.motion[0])
         motion = next(name for name, c in MOTIONS.items() if c == code)
         moving = [n for n, bc in self.scene.boundaries.items() if bc.type == "moving_wall"]
         return single_body_quantities(self.body_series(), motion, self.scene.analysis.start,
-                                      moving, float(rigid.radius[0]))
+                                      moving, float(self.bodies.radius[0]))
 
     def series(self) -> dict[str, np.ndarray]:
         return self.monitor.series()
