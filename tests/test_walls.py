@@ -31,3 +31,28 @@ def test_distance_inside_3d_box_and_outside_sign():
     assert n[0] == pytest.approx([0, 0, 1]) and n[2] == pytest.approx([0, -1, 0])
     d, _ = w.distance(np.array([[0.5, 0.5, -0.02]]))   # a body centre pushed through the floor
     assert d[0] == pytest.approx(-0.02, abs=1e-12)
+
+
+def test_a_lid_that_stops_stops_for_the_contact_and_an_offset_wall():
+    """A moving_wall whose velocity depends on t: the DEM's wall takes it at the time
+    the driver passes (``at_time``), not only at t = 0; ``offset`` (the collision zone)
+    moves the wall into the fluid for the DEM."""
+    from fdfem.coupling.mesh_walls import set_boundary_velocities
+    from fdfem.scene.schema import scene_from_dict
+    md = build_mesh(MeshConfig(builder="cavity", h=0.02, params={"side": 0.1}))
+    scene = scene_from_dict({
+        "mesh": {"builder": "cavity", "h": 0.02, "params": {"side": 0.1}},
+        "boundaries": {"lid": {"type": "moving_wall", "velocity": ["where(t < 0.5, 2.0, 0.0)", 0]},
+                       "walls": {"type": "wall"}},
+        "body": {"b": {"shape": "disk", "radius": 0.01, "position": [0.05, 0.05]}}})
+    tags = [md.tag("lid"), md.tag("walls")]
+    wall = MeshWall(md.mesh, md.facet_tags, tags, offset=0.003)
+    set_boundary_velocities([wall], scene, md.groups)
+    under_lid = np.array([[0.05, 0.099, 0.0]])
+    assert wall.velocity(under_lid)[0, 0] == pytest.approx(2.0)
+    wall.at_time(0.7)
+    assert wall.velocity(under_lid)[0, 0] == 0.0 and not wall.moving
+    wall.at_time(0.2)
+    assert wall.velocity(under_lid)[0, 0] == pytest.approx(2.0)
+    d, _ = wall.distance(np.array([[0.05, 0.09, 0.0]]))
+    assert d[0] == pytest.approx(0.01 - 0.003)

@@ -53,6 +53,7 @@ class MeshWall:
                  offset: float = 0.0) -> None:
         self.name = name
         self.offset = float(offset)
+        self.laws: list = []            # (tag, expression of t) of the moving facets
         comm: MPI.Comm = mesh.comm
         facets = np.concatenate([compat.facet_tag_lookup(facet_tags, t) for t in tags]) \
             if tags else np.zeros(0, np.int32)
@@ -96,6 +97,22 @@ class MeshWall:
         sel = self.facet_tag == tag
         self.facet_velocity[sel] = velocity
         self.moving = bool(np.any(self.facet_velocity != 0.0))
+
+    def set_velocity_law(self, tag: int, expr, t: float) -> None:
+        """The velocity of group ``tag``: the vector expression ``expr`` at its facet
+        centroids at time t."""
+        centroids = self.facet_centroids(tag)
+        v = np.zeros((len(centroids), 3))
+        if len(centroids):
+            expr.t = t
+            v[:, :self.dim] = expr(np.asarray(centroids, float).T).T
+        self.set_velocity(tag, v)
+
+    def at_time(self, t: float) -> None:
+        """Re-evaluate the time-dependent wall velocities at t (the driver calls it once
+        per fluid step, at the middle of the DEM's interval)."""
+        for tag, expr in self.laws:
+            self.set_velocity_law(tag, expr, t)
 
     def facet_centroids(self, tag: int) -> np.ndarray:
         """Centroids (n, gdim) of the facets of group ``tag``, in facet order."""
@@ -143,8 +160,8 @@ class MeshWall:
 def set_boundary_velocities(walls: list, scene, groups: dict[str, int]) -> None:
     """Give the facets of every ``moving_wall`` boundary of ``scene`` in the mesh walls
     ``walls`` the boundary's velocity (expressions of x, y, z evaluated at the facet
-    centroids; a velocity that depends on t is taken at t = 0, with a warning)."""
-    from fdfem.log import get_logger
+    centroids, at t = 0; one that depends on t is kept and re-evaluated by
+    :meth:`MeshWall.at_time`, so that a lid that stops stops for the contact too)."""
     from fdfem.scene.expressions import vector_expression
     for name, bc in scene.boundaries.items():
         if bc.type != "moving_wall" or name not in groups:
@@ -154,12 +171,8 @@ def set_boundary_velocities(walls: list, scene, groups: dict[str, int]) -> None:
                 continue
             expr = vector_expression(bc.velocity, wall.dim, f"boundaries.{name}.velocity")
             if expr.depends_on_time:
-                get_logger(__name__).warning(
-                    "boundaries.%s.velocity depends on t: the contact with it uses its value at t = 0", name)
-            centroids = wall.facet_centroids(groups[name])
-            v = np.zeros((len(centroids), 3))
-            v[:, :wall.dim] = expr(np.asarray(centroids, float).T).T if len(centroids) else 0.0
-            wall.set_velocity(groups[name], v)
+                wall.laws.append((groups[name], expr))
+            wall.set_velocity_law(groups[name], expr, 0.0)
 
 
 class WallGaps:

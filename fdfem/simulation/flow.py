@@ -237,6 +237,10 @@ class Simulation(SteppedRun):
     def _bodies_after(self, dt: float) -> None:
         if self.bodies is not None:
             t0 = time.perf_counter()
+            if self.bodies.dem is not None:          # a lid that changes speed, for the contact
+                for wall in self.bodies.dem.walls:
+                    if getattr(wall, "laws", None):
+                        wall.at_time(self.solver.t - 0.5 * dt)
             self.bodies.after_fluid_step(self.solver.forced_velocity, dt)
             self.timings["bodies"] += time.perf_counter() - t0
 
