@@ -42,19 +42,21 @@ def _steps(sim, check):
 
 def _check_state(sim) -> None:
     """No NaN in the flow or the bodies; no body overlaps a wall or another body by more
-    than 3 % of its radius; every centre inside the cavity."""
+    than 3 % of its radius, or, with a collision zone, comes closer than the zone less 3 %
+    of its radius; every centre inside the cavity."""
     r = sim.bodies.rigid
     assert np.all(np.isfinite(sim.solver.u.x.array)), f"NaN in the flow at step {sim.steps_done}"
     for a in (r.position, r.velocity, r.omega):
         assert np.all(np.isfinite(a)), f"NaN in the bodies at step {sim.steps_done}"
-    radius = r.radius
+    radius = sim.bodies.radius                 # the disks' own radii
+    zone = sim.scene.contact.collision_zone
     x = r.position[:, :2]
     wall = np.min([x[:, 0], SIDE - x[:, 0], x[:, 1], SIDE - x[:, 1]], axis=0) - radius
-    assert np.all(wall > -0.03 * radius), \
+    assert np.all(wall > zone - 0.03 * radius), \
         f"step {sim.steps_done}: body {int(np.argmin(wall / radius))} overlaps a wall by " \
         f"{-wall.min() / radius[0]:.3f} r"
     gaps = pair_gaps(x, radius)
-    assert np.all(gaps > -0.03 * radius), \
+    assert np.all(gaps > zone - 0.03 * radius), \
         f"step {sim.steps_done}: body {int(np.argmin(gaps))} overlaps another by {-gaps.min() / radius[0]:.3f} r"
     assert np.all((x > 0.0) & (x < SIDE)), f"step {sim.steps_done}: a centre left the cavity"
 
@@ -113,6 +115,35 @@ def test_small_cavity_every_step_is_sound():
     assert h["E_fluid"][-1] > 0 and h["E_bodies"][-1] > 0
     m = r.mass / sim.bodies.mass_factor
     assert h["P_y"][-1] == pytest.approx(float(np.sum(m * r.velocity[:, 1])), rel=1e-12)
+
+
+# the dense version: 12 disks (d 10 mm = 4 h) in two rows on the floor, 0.5 mm above
+# their collision zone of 2 h from the floor, the side walls and each other
+H_SMALL, ZONE_SMALL = 0.0025, 0.005
+DENSE = ["mesh.h=0.0025", "bodies.count=12", "bodies.radius=0.005", "bodies.lattice_spacing=0.0155",
+         "bodies.lattice_origin=[0.0105, 0.0105]", f"contact.collision_zone={ZONE_SMALL}",
+         "time.t_end=0.3", "time.dt=0.0025", "output.fields=false", "output.plots=false"]
+
+
+def test_dense_bed_with_the_collision_zone_every_step_is_sound():
+    """A bed of disks in two rows, the outer ones in the corners: the regime that diverged
+    without a collision zone (a disk within a cell of the floor and a side wall, or of the
+    floor and its neighbours, is thrown about by its own forcing).  120 steps: every step
+    sound (no body closer than the zone less 3 % of r to a wall or another), the bottom
+    row at rest on the floor's zone, no disk faster than 0.15 m/s (measured: 0.105, a
+    transient of the corner disk while the top row lands; without the zone the same bed
+    reaches 0.39 m/s by step 48 and 2.2 m/s by step 66, disks thrown out of the rows)."""
+    from fdfem.simulation import Simulation
+    sim = Simulation(load_scene(SCENE, DENSE))
+    sim._record()
+    peak = []
+    _steps(sim, lambda s: (_check_state(s), peak.append(np.abs(s.bodies.rigid.velocity).max())))
+    r = sim.bodies.rigid
+    bottom = r.position[:6, 1]
+    assert bottom == pytest.approx(np.full(6, 0.005 + ZONE_SMALL), abs=0.03 * 0.005)
+    assert max(peak) < 0.15
+    assert np.abs(r.velocity[:6, 1]).max() < 1e-3    # resting; the return flow over the floor
+    assert np.abs(r.velocity[:6, 0]).max() < 1e-2    # rolls them at 0.03-2.4 mm/s
 
 
 def _initial(sim) -> np.ndarray:
