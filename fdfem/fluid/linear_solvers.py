@@ -92,8 +92,10 @@ def lu_solver(comm, A: PETSc.Mat, prefix: str, package: str,
 
 
 def krylov_solver(comm, A: PETSc.Mat, prefix: str, ksp_type: str, pc_type: str,
-                  rtol: float, options: SceneOptions = NO_OPTIONS) -> PETSc.KSP:
-    """An iterative solve with a nonzero initial guess (the previous step's solution)."""
+                  rtol: float, options: SceneOptions = NO_OPTIONS,
+                  factor_package: str | None = None) -> PETSc.KSP:
+    """An iterative solve with a nonzero initial guess (the previous step's solution);
+    ``factor_package`` (e.g. mumps) for a factorisation as preconditioner (pc lu/cholesky)."""
     ksp = PETSc.KSP().create(comm)
     ksp.setOperators(A)
     ksp.setType(ksp_type)
@@ -103,6 +105,8 @@ def krylov_solver(comm, A: PETSc.Mat, prefix: str, ksp_type: str, pc_type: str,
     pc.setType(pc_type)
     if pc_type == "hypre":
         pc.setHYPREType("boomeramg")
+    if factor_package is not None:
+        pc.setFactorSolverType(factor_package)
     # bjacobi: sub-solver ILU(0) by PETSc's default
     _finish(ksp, prefix, options)
     return ksp
