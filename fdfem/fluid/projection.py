@@ -5,14 +5,16 @@ from __future__ import annotations
 
 import typing
 
+import numpy as np
 import ufl
 from dolfinx import fem
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from fdfem import compat
 from fdfem.fluid.base import ForcingFactory, UnsteadySolver
 from fdfem.fluid.boundaries import BoundarySet
-from fdfem.fluid.linear_solvers import assemble_rhs, assemble_system, krylov_solver
+from fdfem.fluid.linear_solvers import assemble_rhs, krylov_solver
 from fdfem.log import get_logger
 
 if typing.TYPE_CHECKING:  # pragma: no cover
@@ -24,6 +26,24 @@ log = get_logger(__name__)
 
 MOMENTUM, PRESSURE, CORRECTION, PRESSURE_UPDATE = (
     "fluid_momentum_", "fluid_pressure_", "fluid_correction_", "fluid_pressure_update_")
+
+
+def _component(f, i: int, dim: int) -> ufl.core.expr.Expr:
+    """The vector field with ``f`` as its i-th component and zeros elsewhere (e_i f)."""
+    return ufl.as_vector([f if k == i else 0 for k in range(dim)])
+
+
+def _vector(space: fem.FunctionSpace) -> PETSc.Vec:
+    """A (ghosted) PETSc vector of ``space`` that owns its memory."""
+    return compat.petsc_vec(fem.Function(space)).duplicate()
+
+
+class _ComponentSystem:
+    """One scalar system of steps 1 or 3: its form, matrix and KSP (shared by the
+    velocity components whose operator and Dirichlet dofs are the same)."""
+
+    def __init__(self, form: fem.Form, A: PETSc.Mat, ksp: PETSc.KSP) -> None:
+        self.form, self.A, self.ksp = form, A, ksp
 
 
 class ProjectionSolver(UnsteadySolver):
@@ -40,8 +60,15 @@ class ProjectionSolver(UnsteadySolver):
     4. pressure update     standard: p = p^n + phi;  rotational: (p, q) = (p^n + phi
        - nu div u~, q)                                      (prefix ``fluid_pressure_update_``)
 
-    The momentum matrix is re-assembled every step (u* changes); the Poisson and mass
-    matrices are assembled once, so their AMG/Jacobi set-up is done once.  With
+    Steps 1 and 3 do not couple the velocity components (mass, gradient-form viscosity,
+    convection by u*, the forcing's elementwise beta u and SUPG act on each component
+    alone), so they are solved component by component on the scalar space ``Vs`` (as
+    oasis does): the scalar matrix has 1/d^2 of the entries of the vector one (whose
+    off-diagonal blocks are zeros in the pattern), which makes assembly d^2 and the
+    solves about d times cheaper.  Components with the same operator and Dirichlet dofs
+    (no forcing, no slip wall) share one matrix and one KSP.  The momentum matrix is
+    re-assembled every step (u* changes); the Poisson and mass matrices are assembled
+    once, and the Poisson matrix (with an outflow) is factorised once.  With
     ``numerics.supg`` step 1 gets a consistent streamline-upwind term (``_supg_terms``).
     """
 
@@ -49,7 +76,8 @@ class ProjectionSolver(UnsteadySolver):
     phi: fem.Function                      # pressure increment of step 2
     pressure_bcs: list                     # phi = 0 on outflows
     rotational: bool
-    iterations: dict[str, int]             # Krylov iterations so far, by sub-solve
+    iterations: dict[str, int]             # Krylov iterations so far, by sub-solve (summed over components)
+    Vs: fem.FunctionSpace                  # the scalar space of one velocity component
 
     def __init__(self, mesh, facet_tags, groups: dict[str, int], scene: "Scene",
                  forcing: ForcingFactory | None = None) -> None:
@@ -73,56 +101,135 @@ class ProjectionSolver(UnsteadySolver):
         self.num_dofs = (self.V.dofmap.index_map.size_global * self.V.dofmap.index_map_bs
                          + self.Q.dofmap.index_map.size_global)
         self._attach_forcing(forcing)
+        self._split_components()
         self._compile()
         self._check_courant(projection=True)
         self.iterations = {"momentum": 0, "pressure": 0, "correction": 0}
 
-    def _compile(self) -> None:
-        """The forms, matrices and KSPs of the sub-steps (once; the fixed matrices
-        assembled here)."""
-        scene = self.scene
-        rtol = scene.numerics.rtol
-        a0, a1, a2 = self.bdf
+    def _split_components(self) -> None:
+        """The scalar space Vs, each component's dofs in V, and the Dirichlet conditions
+        of each component on Vs (values copied from ``self.bcs`` by ``_update_component_bcs``)."""
+        dim = self.mesh.geometry.dim
+        self.Vs = compat.scalar_space(self.mesh, self.degree)
+        self._maps = [compat.sub_space_map(self.V, i, self.Vs) for i in range(dim)]
+        n_v = len(self.u.x.array)
+        component = np.empty(n_v, dtype=np.int32)
+        node = np.empty(n_v, dtype=np.int32)
+        for i, m in enumerate(self._maps):
+            component[m] = i
+            node[m] = np.arange(len(m), dtype=np.int32)
+        dofs = [bc.dof_indices()[0] for bc in self.bcs]
+        dofs = np.unique(np.concatenate(dofs)) if dofs else np.zeros(0, np.int32)
+        self._bc_values = fem.Function(self.V)         # g on the Dirichlet dofs of V
+        self._component_values = [fem.Function(self.Vs) for _ in range(dim)]
+        self._component_dofs = [np.sort(node[dofs[component[dofs] == i]]) for i in range(dim)]
+        self._component_bcs = [[fem.dirichletbc(g, d)] for g, d in
+                               zip(self._component_values, self._component_dofs)]
+        same = all(np.array_equal(d, self._component_dofs[0]) for d in self._component_dofs)
+        self._same_dofs = bool(self.comm.allreduce(int(same), op=MPI.MIN))
+        imap = self.Vs.dofmap.index_map
+        self._bc_rows = [(d[d < imap.size_local] + imap.local_range[0]).astype(PETSc.IntType)
+                         for d in self._component_dofs]     # owned, global
+        self._update_component_bcs()
+
+    def _update_component_bcs(self) -> None:
+        """Component i of the Dirichlet values of ``self.bcs`` (ghosts included)."""
+        g = compat.petsc_vec(self._bc_values)
+        compat.set_bc(g, self.bcs)
+        compat.ghost_update_forward(g)
+        for value, m in zip(self._component_values, self._maps):
+            value.x.array[:] = self._bc_values.x.array[m]
+
+    def _momentum_forms(self, u, v) -> tuple[ufl.Form, ufl.Form | None]:
+        """Step 1 for trial u and test v (vector-valued): the bilinear form, and the part of
+        the right-hand side that is not a product of the fixed matrices of ``_compile``
+        (the forcing's and SUPG's, or None).  The rest, -(a1 u^n + a2 u^{n-1})/dt . v
+        + p^n div v, is M w + B p (``_momentum_rhs``)."""
+        a0 = self.bdf[0]
         dt, nu = self.dt, self.nu
-        u, v = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
-        phi, q = ufl.TrialFunction(self.Q), ufl.TestFunction(self.Q)
-        # 1. tentative velocity: the momentum eq. (1) with p^n, forcing s of eq. (2)
-        a1_form = ((a0 / dt) * ufl.inner(u, v) + ufl.inner(ufl.dot(ufl.grad(u), self._advecting()), v)
-                   + nu * ufl.inner(ufl.grad(u), ufl.grad(v))) * ufl.dx
-        L1_form = (-ufl.inner((a1 * self.u_n + a2 * self.u_nn) / dt, v) + self.p * ufl.div(v)) * ufl.dx
+        # the momentum eq. (1) with p^n, forcing s of eq. (2)
+        a = ((a0 / dt) * ufl.inner(u, v) + ufl.inner(ufl.dot(ufl.grad(u), self._advecting()), v)
+             + nu * ufl.inner(ufl.grad(u), ufl.grad(v))) * ufl.dx
+        L = None
         f_lhs, f_rhs = self._forcing_terms(u, v)          # the forcing s of eq. (2)
         if f_lhs is not None:
-            a1_form += f_lhs
-            L1_form += f_rhs
-        if scene.numerics.supg:
+            a += f_lhs
+            L = f_rhs
+        if self.scene.numerics.supg:
             a_s, L_s = self._supg_terms(u, v)
-            a1_form += a_s
-            L1_form += L_s
-        self._a1, self._L1 = fem.form(a1_form), fem.form(L1_form)
-        self._A1 = compat.create_matrix(self._a1)
-        self._b1 = compat.create_vector(self._L1)
-        self._ksp1 = krylov_solver(self.comm, self._A1, MOMENTUM, "bcgs", "bjacobi", rtol,
-                                   self.options)
-        # 2. pressure Poisson (matrix fixed): div u = 0 of eq. (1) enforced
+            a += a_s
+            L = L_s if L is None else L + L_s
+        return a, L
+
+    def _component_systems(self, bilinear: typing.Callable, prefix: str, ksp_type: str,
+                           pc_type: str, shared: bool,
+                           factor: str | None = None) -> list[_ComponentSystem]:
+        """One scalar system per component, or one for all when ``shared``."""
+        dim = self.mesh.geometry.dim
+        us, vs = ufl.TrialFunction(self.Vs), ufl.TestFunction(self.Vs)
+        systems = []
+        for i in range(1 if shared else dim):
+            form = fem.form(bilinear(_component(us, i, dim), _component(vs, i, dim)))
+            A = compat.create_matrix(form)
+            ksp = krylov_solver(self.comm, A, prefix, ksp_type, pc_type, self.scene.numerics.rtol,
+                                self.options, factor)
+            systems.append(_ComponentSystem(form, A, ksp))
+        return systems * dim if shared else systems
+
+    def _compile(self) -> None:
+        """The forms, matrices and KSPs of the sub-steps (once; the fixed matrices
+        assembled here: the component mass M, p div v and grad p . v of each component)."""
+        rtol = self.scene.numerics.rtol
+        a0 = self.bdf[0]
+        dt, nu = self.dt, self.nu
+        dim = self.mesh.geometry.dim
+        us, vs = ufl.TrialFunction(self.Vs), ufl.TestFunction(self.Vs)
+        phi, q = ufl.TrialFunction(self.Q), ufl.TestFunction(self.Q)
+        self._mass = self._fixed_matrix(us * vs * ufl.dx)
+        self._div = [self._fixed_matrix(phi * vs.dx(i) * ufl.dx) for i in range(dim)]    # (p, d_i v)
+        self._grad = [self._fixed_matrix(phi.dx(i) * vs * ufl.dx) for i in range(dim)]   # (d_i p, v)
+        self._ut = [fem.Function(self.Vs) for _ in range(dim)]      # the components of u~
+        self._work = _vector(self.Vs)
+        self._work2 = self._work.duplicate()
+        # 1. tentative velocity, component by component
+        self._momentum = self._component_systems(lambda u, v: self._momentum_forms(u, v)[0],
+                                                 MOMENTUM, "bcgs", "bjacobi",
+                                                 self.forcing is None and self._same_dofs)
+        extra = [self._momentum_forms(_component(us, i, dim), _component(vs, i, dim))[1]
+                 for i in range(dim)]
+        self._L1 = [None if L is None else fem.form(L) for L in extra]
+        self._b1 = [_vector(self.Vs) for _ in range(dim)]
+        self._ksp1 = self._momentum[0].ksp
+        # 2. pressure Poisson (matrix fixed): div u = 0 of eq. (1) enforced; its right-hand
+        # side -(a0/dt)(div u~, q) is -(a0/dt) sum_i B_i^T u~_i
         self._a2 = fem.form(ufl.inner(ufl.grad(phi), ufl.grad(q)) * ufl.dx)
-        self._L2 = fem.form(-(a0 / dt) * ufl.div(self.u_tent) * q * ufl.dx)
         self._A2 = compat.assemble_matrix(self._a2, bcs=self.pressure_bcs)
         self._A2.assemble()
         self._nullspace = None
-        if not self.pressure_bcs:
+        factor = "petsc" if self.comm.size == 1 else "mumps"
+        if self.pressure_bcs:
+            # factorised once: CG converges in one step, whose triangular solves cost
+            # less than one AMG-CG solve (2D: 0.07 against 2.2 ms)
+            self._ksp2 = krylov_solver(self.comm, self._A2, PRESSURE, "cg", "cholesky", rtol,
+                                       self.options, factor)
+        else:
             self._nullspace = PETSc.NullSpace().create(constant=True, comm=self.comm)
             self._A2.setNullSpace(self._nullspace)
-        self._b2 = compat.create_vector(self._L2)
-        self._ksp2 = krylov_solver(self.comm, self._A2, PRESSURE, "cg", "hypre", rtol, self.options)
-        # 3. velocity correction (mass matrix fixed, velocity BCs kept)
-        self._a3 = fem.form(ufl.inner(u, v) * ufl.dx)
-        self._L3 = fem.form((ufl.inner(self.u_tent, v) - (dt / a0) * ufl.inner(ufl.grad(self.phi), v))
-                            * ufl.dx)
-        self._A3 = compat.assemble_matrix(self._a3, bcs=self.bcs)
-        self._A3.assemble()
-        self._b3 = compat.create_vector(self._L3)
-        self._ksp3 = krylov_solver(self.comm, self._A3, CORRECTION, "cg", "jacobi", rtol,
-                                   self.options)
+            self._ksp2 = krylov_solver(self.comm, self._A2, PRESSURE, "cg", "hypre", rtol,
+                                       self.options)
+        self._b2 = _vector(self.Q)
+        # 3. velocity correction (mass matrix fixed, velocity BCs kept), by component;
+        # right-hand side M u~_i - (dt/a0) G_i phi
+        # (2D: factorised once, 0.32 against 0.89 ms a component for Jacobi-CG; 3D:
+        # Jacobi-CG, ~10 iterations, without the fill of a 3D factor)
+        self._correction = self._component_systems(
+            lambda u, v: ufl.inner(u, v) * ufl.dx, CORRECTION, "cg",
+            "cholesky" if dim == 2 else "jacobi", self._same_dofs, factor if dim == 2 else None)
+        for i, system in enumerate(self._correction[:1] if self._same_dofs else self._correction):
+            compat.assemble_matrix(system.A, system.form, bcs=self._component_bcs[i])
+            system.A.assemble()
+        self._b3 = [_vector(self.Vs) for _ in range(dim)]
+        self._ksp3 = self._correction[0].ksp
         # 4. rotational pressure update (mass matrix of Q)
         if self.rotational:
             self._a4 = fem.form(phi * q * ufl.dx)
@@ -132,6 +239,12 @@ class ProjectionSolver(UnsteadySolver):
             self._b4 = compat.create_vector(self._L4)
             self._ksp4 = krylov_solver(self.comm, self._A4, PRESSURE_UPDATE, "cg", "jacobi",
                                        rtol, self.options)
+
+    def _fixed_matrix(self, a: ufl.Form) -> PETSc.Mat:
+        """A matrix assembled once, without boundary conditions."""
+        A = compat.assemble_matrix(fem.form(a))
+        A.assemble()
+        return A
 
     @staticmethod
     def options_prefixes(scene: "Scene") -> tuple[str, ...]:
@@ -184,32 +297,96 @@ class ProjectionSolver(UnsteadySolver):
         x.x.scatter_forward()
         self.iterations[what] = self.iterations.get(what, 0) + ksp.getIterationNumber()
 
+    def _momentum_matrices(self) -> None:
+        """The momentum matrix of each system assembled without conditions, the lifting
+        -A g_i of each component's right-hand side taken from it, then its Dirichlet rows
+        and columns replaced by the identity (as dolfinx's assembly with bcs does)."""
+        for i, system in enumerate(self._momentum):
+            if i == 0 or self._momentum[i - 1] is not system:
+                system.A.zeroEntries()
+                compat.assemble_matrix(system.A, system.form)
+                system.A.assemble()
+            g = compat.petsc_vec(self._component_values[i])
+            g.copy(self._work)
+            self._work.scale(-1.0)
+            system.A.multAdd(self._work, self._b1[i], self._b1[i])
+            if i == len(self._momentum) - 1 or self._momentum[i + 1] is not system:
+                system.A.zeroRowsColumns(self._bc_rows[i], 1.0)
+                system.ksp.setOperators(system.A)
+
+    def _momentum_rhs(self, i: int) -> None:
+        """b1_i <- (extra forms) - M (a1 u^n_i + a2 u^{n-1}_i)/dt + B_i p^n (no lifting yet)."""
+        a1, a2 = (float(c.value) for c in self.bdf[1:])
+        dt = float(self.dt.value)
+        b = self._b1[i]
+        with b.localForm() as loc:
+            loc.set(0.0)
+        if self._L1[i] is not None:
+            compat.assemble_vector(b, self._L1[i])
+            compat.ghost_update_add(b)
+        m = self._maps[i]
+        w = self._work
+        with w.localForm() as loc:
+            loc.array[:] = (-a1 / dt) * self.u_n.x.array[m] - (a2 / dt) * self.u_nn.x.array[m]
+        self._mass.multAdd(w, b, b)
+        self._div[i].multAdd(compat.petsc_vec(self.p), b, b)
+
+    def _solve_components(self, systems: list[_ComponentSystem], b: list[PETSc.Vec],
+                          start: fem.Function, out: list[fem.Function], what: str) -> None:
+        """out_i <- system_i^-1 b_i for every component i, from the initial guess start_i;
+        u~ or u gets the components."""
+        target = self.u_tent if what == "momentum" else self.u
+        for i, (system, b_i, m) in enumerate(zip(systems, b, self._maps)):
+            out[i].x.array[:] = start.x.array[m]
+            self._solve(system.ksp, b_i, out[i], what)
+            target.x.array[m] = out[i].x.array
+
     def step(self) -> None:
-        """Advance from t to t + dt (three or four sub-solves)."""
+        """Advance from t to t + dt (the momentum and correction solves by component,
+        one pressure solve)."""
         self._advance_levels()
         self.t += float(self.dt.value)
+        dim = self.mesh.geometry.dim
         # 1. tentative velocity (initial guess: u^n)
         with self._timed("assembly"):
-            self.boundaries.update(self.t)
-            assemble_system(self._A1, self._a1, self._b1, self._L1, self.bcs)
+            if self.boundaries.time_dependent:
+                self.boundaries.update(self.t)
+                self._update_component_bcs()
+            for i in range(dim):
+                self._momentum_rhs(i)
+            self._momentum_matrices()
+            for i in range(dim):
+                compat.set_bc(self._b1[i], self._component_bcs[i])
         with self._timed("solve"):
-            self.u_tent.x.array[:] = self.u_n.x.array
-            self._ksp1.setOperators(self._A1)
-            self._solve(self._ksp1, self._b1, self.u_tent, "momentum")
+            self._solve_components(self._momentum, self._b1, self.u_n, self._ut, "momentum")
         # 2. pressure increment
         with self._timed("assembly"):
-            assemble_rhs(self._b2, self._L2, self._a2, self.pressure_bcs)
+            b2 = self._b2
+            b2.zeroEntries()
+            for i in range(dim):
+                self._div[i].multTransposeAdd(compat.petsc_vec(self._ut[i]), b2, b2)
+            b2.scale(-float(self.bdf[0].value) / float(self.dt.value))
+            compat.set_bc(b2, self.pressure_bcs)           # phi = 0: no lifting
             if self._nullspace is not None:
-                self._nullspace.remove(self._b2)
+                self._nullspace.remove(b2)
         with self._timed("solve"):
             self.phi.x.array[:] = 0.0
-            self._solve(self._ksp2, self._b2, self.phi, "pressure")
+            self._solve(self._ksp2, b2, self.phi, "pressure")
         # 3. velocity correction
         with self._timed("assembly"):
-            assemble_rhs(self._b3, self._L3, self._a3, self.bcs)
+            scale = -float(self.dt.value) / float(self.bdf[0].value)
+            for i in range(dim):
+                b, w = self._b3[i], self._work
+                compat.petsc_vec(self._ut[i]).copy(w)
+                w.axpy(-1.0, compat.petsc_vec(self._component_values[i]))   # lifting
+                self._mass.mult(w, b)
+                w2 = self._work2
+                self._grad[i].mult(compat.petsc_vec(self.phi), w2)
+                b.axpy(scale, w2)
+                compat.set_bc(b, self._component_bcs[i])
         with self._timed("solve"):
-            self.u.x.array[:] = self.u_tent.x.array
-            self._solve(self._ksp3, self._b3, self.u, "correction")
+            self._solve_components(self._correction, self._b3, self.u_tent, self._ut, "correction")
+        self.u.x.scatter_forward()
         # 4. pressure update
         if self.rotational:
             with self._timed("assembly"):
