@@ -331,6 +331,27 @@ class ProjectionSolver(UnsteadySolver):
         self._mass.multAdd(w, b, b)
         self._div[i].multAdd(compat.petsc_vec(self.p), b, b)
 
+    def _pressure_rhs(self) -> None:
+        """b2 <- -(a0/dt) sum_i B_i^T u~_i = -(a0/dt)(div u~, q); phi = 0 rows (no lifting)."""
+        b2 = self._b2
+        b2.zeroEntries()
+        for div, ut in zip(self._div, self._ut):
+            div.multTransposeAdd(compat.petsc_vec(ut), b2, b2)
+        b2.scale(-float(self.bdf[0].value) / float(self.dt.value))
+        compat.set_bc(b2, self.pressure_bcs)
+        if self._nullspace is not None:
+            self._nullspace.remove(b2)
+
+    def _correction_rhs(self, i: int) -> None:
+        """b3_i <- M (u~_i - g_i) - (dt/a0) G_i phi (lifted), g_i on the Dirichlet rows."""
+        b, w, w2 = self._b3[i], self._work, self._work2
+        compat.petsc_vec(self._ut[i]).copy(w)
+        w.axpy(-1.0, compat.petsc_vec(self._component_values[i]))
+        self._mass.mult(w, b)
+        self._grad[i].mult(compat.petsc_vec(self.phi), w2)
+        b.axpy(-float(self.dt.value) / float(self.bdf[0].value), w2)
+        compat.set_bc(b, self._component_bcs[i])
+
     def _solve_components(self, systems: list[_ComponentSystem], b: list[PETSc.Vec],
                           start: fem.Function, out: list[fem.Function], what: str) -> None:
         """out_i <- system_i^-1 b_i for every component i, from the initial guess start_i;
@@ -361,32 +382,16 @@ class ProjectionSolver(UnsteadySolver):
             self._solve_components(self._momentum, self._b1, self.u_n, self._ut, "momentum")
         # 2. pressure increment
         with self._timed("assembly"):
-            b2 = self._b2
-            b2.zeroEntries()
-            for i in range(dim):
-                self._div[i].multTransposeAdd(compat.petsc_vec(self._ut[i]), b2, b2)
-            b2.scale(-float(self.bdf[0].value) / float(self.dt.value))
-            compat.set_bc(b2, self.pressure_bcs)           # phi = 0: no lifting
-            if self._nullspace is not None:
-                self._nullspace.remove(b2)
+            self._pressure_rhs()
         with self._timed("solve"):
             self.phi.x.array[:] = 0.0
-            self._solve(self._ksp2, b2, self.phi, "pressure")
+            self._solve(self._ksp2, self._b2, self.phi, "pressure")
         # 3. velocity correction
         with self._timed("assembly"):
-            scale = -float(self.dt.value) / float(self.bdf[0].value)
             for i in range(dim):
-                b, w = self._b3[i], self._work
-                compat.petsc_vec(self._ut[i]).copy(w)
-                w.axpy(-1.0, compat.petsc_vec(self._component_values[i]))   # lifting
-                self._mass.mult(w, b)
-                w2 = self._work2
-                self._grad[i].mult(compat.petsc_vec(self.phi), w2)
-                b.axpy(scale, w2)
-                compat.set_bc(b, self._component_bcs[i])
+                self._correction_rhs(i)
         with self._timed("solve"):
             self._solve_components(self._correction, self._b3, self.u_tent, self._ut, "correction")
-        self.u.x.scatter_forward()
         # 4. pressure update
         if self.rotational:
             with self._timed("assembly"):

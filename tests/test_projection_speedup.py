@@ -1,0 +1,139 @@
+"""The projection step solved component by component (issue 11, part 3): the same
+linear systems and the same figures as the vector-valued implementation it replaced.
+
+The reference figures were computed by fdfem at d65ca6b (steps 1 and 3 on the vector
+space V, every right-hand side assembled from its form, AMG-CG for the pressure), serial;
+2 ranks gave the same to 1e-7 (Krylov tolerance 1e-8, 3D 1e-6).
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import ufl
+from dolfinx import fem
+from petsc4py import PETSc
+
+from fdfem import compat
+from fdfem.fluid.linear_solvers import assemble_rhs
+from fdfem.scene.schema import load_scene
+from fdfem.simulation import Simulation
+
+DEMOS = Path(__file__).resolve().parents[1] / "demos"
+DFG_COARSE = ["time.scheme='projection'", "mesh.h=0.04", "mesh.params.h_cylinder=0.006",
+              "time.dt=0.005", "time.t_end=0.3", "analysis.start=0.0"]
+DISK_COARSE = ["time.scheme='projection'", "mesh.h=0.0625", "time.dt=0.005", "time.t_end=0.15"]
+DFG3D_COARSE = ["mesh.h=0.12", "mesh.params.h_cylinder=0.03", "time.t_end=0.5"]
+REF_3D = {"Cd": 6.122214774473767, "u": 15.78568132025839, "p": 2.1065945547594467}
+
+
+def _run(scene: str, sets: list[str]) -> Simulation:
+    sim = Simulation(load_scene(DEMOS / scene, sets))
+    sim.summary = sim.run(progress=False)
+    return sim
+
+
+def _lu(comm, A: PETSc.Mat) -> PETSc.KSP:
+    ksp = PETSc.KSP().create(comm)
+    ksp.setOperators(A)
+    ksp.setType("preonly")
+    ksp.getPC().setType("lu")
+    ksp.getPC().setFactorSolverType("mumps")
+    return ksp
+
+
+def _vector_solution(solver, a, L, bcs) -> fem.Function:
+    """The solution of the vector-valued system (a, L) with the V conditions ``bcs``, by LU."""
+    a, L = fem.form(a), fem.form(L)
+    A = compat.assemble_matrix(a, bcs=bcs)
+    A.assemble()
+    b = compat.create_vector(L)
+    assemble_rhs(b, L, a, bcs)
+    x = fem.Function(solver.V)
+    _lu(solver.comm, A).solve(b, compat.petsc_vec(x))
+    x.x.scatter_forward()
+    return x
+
+
+def _component_solutions(solver, systems, b) -> list[np.ndarray]:
+    out = []
+    for system, b_i in zip(systems, b):
+        x = fem.Function(solver.Vs)
+        _lu(solver.comm, system.A).solve(b_i, compat.petsc_vec(x))
+        x.x.scatter_forward()
+        out.append(x.x.array.copy())
+    return out
+
+
+@pytest.mark.parametrize("scene, sets", [("dfg-2d-2.toml", DFG_COARSE[:4] + ["time.t_end=0.05"]),
+                                         ("settling-disk.toml", DISK_COARSE[:3] + ["time.t_end=0.03"])])
+def test_component_systems_are_the_vector_systems(scene, sets):
+    """Steps 1 and 3 at the last step's state, solved exactly: the components of the
+    vector-valued systems (forms on V, dolfinx lifting) equal the scalar systems'
+    solutions (products of fixed matrices, lifting from the unconstrained matrix) to
+    1e-10.  Would fail for a term that couples the components (e.g. a symmetric-gradient
+    viscosity), for a wrong lifting or a wrong forcing component.  The disk has the
+    immersed forcing: one matrix per component; the DFG channel shares one."""
+    sim = _run(scene, sets)
+    s = sim.solver
+    assert (len({id(m) for m in s._momentum}) == 1) == (s.forcing is None)
+    u, v = ufl.TrialFunction(s.V), ufl.TestFunction(s.V)
+    a0, a1, a2 = s.bdf
+    a, extra = s._momentum_forms(u, v)
+    L = (-ufl.inner((a1 * s.u_n + a2 * s.u_nn) / s.dt, v) + s.p * ufl.div(v)) * ufl.dx
+    if extra is not None:
+        L += extra
+    reference = _vector_solution(s, a, L, s.bcs)
+    for i in range(len(s._maps)):
+        s._momentum_rhs(i)
+    s._momentum_matrices()
+    for i in range(len(s._maps)):
+        compat.set_bc(s._b1[i], s._component_bcs[i])
+    scale = np.abs(reference.x.array).max()
+    for m, x in zip(s._maps, _component_solutions(s, s._momentum, s._b1)):
+        assert np.abs(x - reference.x.array[m]).max() < 1e-10 * scale
+    # 3. the correction from the current u~ and phi
+    L3 = (ufl.inner(s.u_tent, v) - (s.dt / a0) * ufl.inner(ufl.grad(s.phi), v)) * ufl.dx
+    reference = _vector_solution(s, ufl.inner(u, v) * ufl.dx, L3, s.bcs)
+    for i in range(len(s._maps)):
+        s._ut[i].x.array[:] = s.u_tent.x.array[s._maps[i]]
+        s._correction_rhs(i)
+    scale = np.abs(reference.x.array).max()
+    for m, x in zip(s._maps, _component_solutions(s, s._correction, s._b3)):
+        assert np.abs(x - reference.x.array[m]).max() < 1e-10 * scale
+
+
+def _close(value: float, reference: float, rtol: float) -> bool:
+    return abs(value - reference) <= rtol * abs(reference)
+
+
+def test_dfg_2d_2_start_as_before():
+    """60 steps of the kick-started DFG 2D-2 (coarse): Cd, Cl and the norms of u and p at
+    t = 0.3 as the vector implementation (Cd 3.2921575, Cl 0.3090329; measured
+    differences 3e-8 and 3e-7)."""
+    sim = _run("dfg-2d-2.toml", DFG_COARSE)
+    s = sim.series()
+    assert _close(s["Cd"][-1], 3.2921575227408177, 2e-6), s["Cd"][-1]
+    assert _close(s["Cl"][-1], 0.30903287059860957, 2e-6), s["Cl"][-1]
+    assert _close(compat.petsc_vec(sim.solver.u).norm(), 72.99231835298094, 1e-7)
+    assert _close(compat.petsc_vec(sim.solver.p).norm(), 16.834994088368738, 1e-6)
+
+
+def test_immersed_settling_disk_as_before():
+    """The immersed disk (forcing in step 1, closed box: pressure null space) after 30
+    steps: position, velocity and Re_max as the vector implementation (differences
+    measured 1e-7)."""
+    q = _run("settling-disk.toml", DISK_COARSE).summary["quantities"]
+    assert _close(q["body_y"], 3.5577860377237758, 1e-7), q["body_y"]
+    assert _close(q["body_vy"], -5.169102888073169, 2e-6), q["body_vy"]
+    assert _close(q["Re_max"], 12.922757220184181, 2e-6), q["Re_max"]
+    assert abs(q["body_x"] - 1.0) < 1e-6
+
+
+def test_dfg_3d_1z_coarse_as_before():
+    """Five steps of the 3D channel (coarse, 18k dofs, Krylov rtol 1e-6): the drag and the
+    norms of u and p as the vector implementation."""
+    sim = _run("dfg-3d-1z.toml", DFG3D_COARSE)
+    s = sim.series()
+    assert _close(s["Cd"][-1], REF_3D["Cd"], 1e-5), s["Cd"][-1]
+    assert _close(compat.petsc_vec(sim.solver.u).norm(), REF_3D["u"], 1e-6)
+    assert _close(compat.petsc_vec(sim.solver.p).norm(), REF_3D["p"], 1e-5)
