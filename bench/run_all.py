@@ -22,6 +22,7 @@ FULL = {
     "immersed": ["bench_immersed.py"],
     "coupled": ["bench_coupled.py"],
     "fluid": ["bench_fluid.py"],
+    "openfoam": ["bench_openfoam.py"],
 }
 QUICK = {
     "dem": ["bench_dem.py", "--counts", "1000", "--t-end", "0.01"],
@@ -30,6 +31,8 @@ QUICK = {
     "coupled": ["bench_coupled.py", "--quick"],
     "fluid": ["bench_fluid.py", "--levels", "0", "1", "--ranks", "1", "--schemes", "projection",
               "--dts", "0.005", "--out", str(HERE / "out" / "fluid_dfg2d2_quick.csv")],
+    "openfoam": ["bench_openfoam.py", "--t-end", "0.02", "--repeat", "1", "--scale", "0.5",
+                 "--out", str(HERE / "out" / "openfoam_quick.csv")],
 }
 
 

@@ -64,8 +64,9 @@ def _component_solutions(solver, systems, b) -> list[np.ndarray]:
     return out
 
 
-@pytest.mark.parametrize("scene, sets", [("dfg-2d-2.toml", DFG_COARSE[:4] + ["time.t_end=0.05"]),
-                                         ("settling-disk.toml", DISK_COARSE[:3] + ["time.t_end=0.03"])])
+@pytest.mark.parametrize("scene, sets", [
+    ("dfg-2d-2.toml", DFG_COARSE[:4] + ["time.t_end=0.05"]),
+    ("settling-disk.toml", DISK_COARSE[:3] + ["time.t_end=0.03"])])
 def test_component_systems_are_the_vector_systems(scene, sets):
     """Steps 1 and 3 at the last step's state, solved exactly: the components of the
     vector-valued systems (forms on V, dolfinx lifting) equal the scalar systems'

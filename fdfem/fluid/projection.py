@@ -76,7 +76,7 @@ class ProjectionSolver(UnsteadySolver):
     phi: fem.Function                      # pressure increment of step 2
     pressure_bcs: list                     # phi = 0 on outflows
     rotational: bool
-    iterations: dict[str, int]             # Krylov iterations so far, by sub-solve (summed over components)
+    iterations: dict[str, int]             # Krylov iterations so far, by sub-solve (all components)
     Vs: fem.FunctionSpace                  # the scalar space of one velocity component
 
     def __init__(self, mesh, facet_tags, groups: dict[str, int], scene: "Scene",
@@ -186,8 +186,9 @@ class ProjectionSolver(UnsteadySolver):
         us, vs = ufl.TrialFunction(self.Vs), ufl.TestFunction(self.Vs)
         phi, q = ufl.TrialFunction(self.Q), ufl.TestFunction(self.Q)
         self._mass = self._fixed_matrix(us * vs * ufl.dx)
-        self._div = [self._fixed_matrix(phi * vs.dx(i) * ufl.dx) for i in range(dim)]    # (p, d_i v)
-        self._grad = [self._fixed_matrix(phi.dx(i) * vs * ufl.dx) for i in range(dim)]   # (d_i p, v)
+        # B_i = (p, d_i v) and G_i = (d_i p, v), rows of Vs, columns of Q
+        self._div = [self._fixed_matrix(phi * vs.dx(i) * ufl.dx) for i in range(dim)]
+        self._grad = [self._fixed_matrix(phi.dx(i) * vs * ufl.dx) for i in range(dim)]
         self._ut = [fem.Function(self.Vs) for _ in range(dim)]      # the components of u~
         self._work = _vector(self.Vs)
         self._work2 = self._work.duplicate()
