@@ -291,7 +291,7 @@ def run_openfoam(t_end: float, max_co: float, scale: float) -> dict:
 
 
 def worker(args: argparse.Namespace) -> None:
-    """fdfem's side (run under mpirun by the driver); rank 0 prints a JSON line."""
+    """fdfem's side (run under mpirun by the driver); rank 0 writes ``args.result``."""
     from mpi4py import MPI
 
     from fdfem.fluid import make_fluid_solver
@@ -315,29 +315,33 @@ def worker(args: argparse.Namespace) -> None:
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     if comm.rank == 0:
         sim = solver.t - t0
-        print("RESULT " + json.dumps({
+        args.result.write_text(json.dumps({
             "fdfem_level": args.level, "fdfem_dofs": solver.num_dofs, "fdfem_ranks": comm.size,
             "fdfem_steps": steps, "fdfem_dt": args.dt, "fdfem_wall_per_sim_s": wall / sim,
-            "fdfem_cpu_per_sim_s": cpu / sim}), flush=True)
+            "fdfem_cpu_per_sim_s": cpu / sim}))
 
 
 def run_fdfem(level: int, dt: float, t_end: float, ranks: int) -> dict:
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--level", str(level),
-           "--dt", str(dt), "--t-end", str(t_end)]
-    if ranks > 1:
-        cmd = ["mpirun", "-n", str(ranks)] + cmd
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1")
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
-    for line in out.stdout.splitlines():
-        if line.startswith("RESULT "):
-            return json.loads(line[7:])
-    raise RuntimeError(f"fdfem level {level} failed:\n{out.stderr[-2000:]}")
+    """The worker in its own process (under mpirun for ranks > 1); its result file read."""
+    with tempfile.TemporaryDirectory(prefix="fdfem-bench-") as tmp:
+        result = Path(tmp) / "result.json"
+        worker_cmd = [sys.executable, str(Path(__file__).resolve()), "--worker",
+                      "--level", str(level), "--dt", str(dt), "--t-end", str(t_end),
+                      "--result", str(result)]
+        launcher = ["mpirun", "-n", str(ranks)] if ranks > 1 else []
+        mpi_as_root = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
+                       "OMPI_MCA_rmaps_base_oversubscribe": "1"}
+        done = subprocess.run(launcher + worker_cmd, capture_output=True, text=True, cwd=ROOT,
+                              env={**os.environ, **mpi_as_root})
+        if not result.exists():
+            raise RuntimeError(f"fdfem level {level} failed:\n{done.stderr[-2000:]}")
+        return json.loads(result.read_text())
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--result", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--t-end", type=float, default=0.1, help="simulated time of both runs")
     p.add_argument("--level", type=int, default=2, help="fdfem mesh level (bench_fluid.LEVELS)")
     p.add_argument("--dt", type=float, default=0.0025, help="fdfem time step")
