@@ -14,7 +14,7 @@ from petsc4py import PETSc
 from fdfem import compat
 from fdfem.fluid.base import ForcingFactory, UnsteadySolver
 from fdfem.fluid.boundaries import BoundarySet
-from fdfem.fluid.linear_solvers import assemble_rhs, krylov_solver
+from fdfem.fluid.linear_solvers import assemble_rhs, krylov_solver, lu_solver
 from fdfem.log import get_logger
 
 if typing.TYPE_CHECKING:  # pragma: no cover
@@ -163,16 +163,18 @@ class ProjectionSolver(UnsteadySolver):
 
     def _component_systems(self, bilinear: typing.Callable, prefix: str, ksp_type: str,
                            pc_type: str, shared: bool,
-                           factor: str | None = None) -> list[_ComponentSystem]:
-        """One scalar system per component, or one for all when ``shared``."""
+                           direct: str | None = None) -> list[_ComponentSystem]:
+        """One scalar system per component, or one for all when ``shared``; a Krylov
+        solve, or with ``direct`` (a factor package) LU factorised at the first solve."""
         dim = self.mesh.geometry.dim
         us, vs = ufl.TrialFunction(self.Vs), ufl.TestFunction(self.Vs)
         systems = []
         for i in range(1 if shared else dim):
             form = fem.form(bilinear(_component(us, i, dim), _component(vs, i, dim)))
             A = compat.create_matrix(form)
-            ksp = krylov_solver(self.comm, A, prefix, ksp_type, pc_type, self.scene.numerics.rtol,
-                                self.options, factor)
+            ksp = (lu_solver(self.comm, A, prefix, direct, self.options) if direct else
+                   krylov_solver(self.comm, A, prefix, ksp_type, pc_type, self.scene.numerics.rtol,
+                                 self.options))
             systems.append(_ComponentSystem(form, A, ksp))
         return systems * dim if shared else systems
 
@@ -221,11 +223,11 @@ class ProjectionSolver(UnsteadySolver):
         self._b2 = _vector(self.Q)
         # 3. velocity correction (mass matrix fixed, velocity BCs kept), by component;
         # right-hand side M u~_i - (dt/a0) G_i phi
-        # (2D: factorised once, 0.32 against 0.89 ms a component for Jacobi-CG; 3D:
-        # Jacobi-CG, ~10 iterations, without the fill of a 3D factor)
+        # (2D: LU once, 0.32 against 0.89 ms a component for Jacobi-CG, ~10 iterations;
+        # 3D: Jacobi-CG, ~17 iterations, without the fill of a 3D factor)
         self._correction = self._component_systems(
-            lambda u, v: ufl.inner(u, v) * ufl.dx, CORRECTION, "cg",
-            "cholesky" if dim == 2 else "jacobi", self._same_dofs, factor if dim == 2 else None)
+            lambda u, v: ufl.inner(u, v) * ufl.dx, CORRECTION, "cg", "jacobi", self._same_dofs,
+            factor if dim == 2 else None)
         for i, system in enumerate(self._correction[:1] if self._same_dofs else self._correction):
             compat.assemble_matrix(system.A, system.form, bcs=self._component_bcs[i])
             system.A.assemble()
