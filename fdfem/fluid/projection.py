@@ -223,11 +223,12 @@ class ProjectionSolver(UnsteadySolver):
         self._b2 = _vector(self.Q)
         # 3. velocity correction (mass matrix fixed, velocity BCs kept), by component;
         # right-hand side M u~_i - (dt/a0) G_i phi
-        # (2D: LU once, 0.32 against 0.89 ms a component for Jacobi-CG, ~10 iterations;
-        # 3D: Jacobi-CG, ~17 iterations, without the fill of a 3D factor)
+        # (2D serial: LU once, 0.32 against 0.89 ms a component for Jacobi-CG, ~10
+        # iterations; on 2 ranks MUMPS's solve costs 2-3x Jacobi-CG; 3D: Jacobi-CG, ~17
+        # iterations, without the fill of a 3D factor)
         self._correction = self._component_systems(
             lambda u, v: ufl.inner(u, v) * ufl.dx, CORRECTION, "cg", "jacobi", self._same_dofs,
-            factor if dim == 2 else None)
+            "petsc" if dim == 2 and self.comm.size == 1 else None)
         for i, system in enumerate(self._correction[:1] if self._same_dofs else self._correction):
             compat.assemble_matrix(system.A, system.form, bcs=self._component_bcs[i])
             system.A.assemble()
