@@ -138,3 +138,26 @@ def test_dfg_3d_1z_coarse_as_before():
     assert _close(s["Cd"][-1], REF_3D["Cd"], 1e-5), s["Cd"][-1]
     assert _close(compat.petsc_vec(sim.solver.u).norm(), REF_3D["u"], 1e-6)
     assert _close(compat.petsc_vec(sim.solver.p).norm(), REF_3D["p"], 1e-5)
+
+
+def test_slip_wall_gives_one_system_per_component_and_the_old_flow():
+    """A slip floor constrains u_y alone: the components have different Dirichlet dofs and
+    get a matrix each; 10 steps give the norms of the vector implementation."""
+    from fdfem.fluid import make_fluid_solver
+    from fdfem.meshing import build_mesh
+    from fdfem.scene.schema import scene_from_dict
+
+    scene = scene_from_dict({
+        "mesh": {"builder": "rectangle", "h": 0.1, "params": {"size": [2.0, 1.0]}},
+        "fluid": {"viscosity": 0.01},
+        "boundaries": {"left": {"type": "inflow", "velocity": ["1 + 0.2*y*(1-y)", "0.1*sin(3*y)"]},
+                       "right": {"type": "outflow"}, "bottom": {"type": "slip"},
+                       "top": {"type": "wall"}},
+        "time": {"scheme": "projection", "dt": 0.02, "t_end": 0.2}})
+    md = build_mesh(scene.mesh)
+    solver = make_fluid_solver(md.mesh, md.facet_tags, md.groups, scene)
+    assert not solver._same_dofs and solver._momentum[0] is not solver._momentum[1]
+    for _ in range(10):
+        solver.step()
+    assert _close(compat.petsc_vec(solver.u).norm(), 33.33448839657012, 1e-7)
+    assert _close(compat.petsc_vec(solver.p).norm(), 3.4788476472834, 1e-6)
