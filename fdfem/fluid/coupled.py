@@ -10,8 +10,8 @@ from petsc4py import PETSc
 
 from fdfem import compat
 from fdfem.fluid.base import ForcingFactory, MixedUnknowns, UnsteadySolver
-from fdfem.fluid.linear_solvers import (SCHUR_DEFAULTS, assemble_system, check_converged,
-                                        lu_solver, schur_solver)
+from fdfem.fluid.linear_solvers import (SaddlePointSolver, assemble_rhs, check_converged,
+                                        lu_solver)
 from fdfem.log import get_logger
 
 if typing.TYPE_CHECKING:  # pragma: no cover
@@ -33,7 +33,7 @@ class CoupledSolver(MixedUnknowns, UnsteadySolver):
 
     One mixed function ``w = (u, p)`` in W = P_k^d x P_(k-1); ``u``/``p`` are its copies
     in V and Q.  The forms are compiled and the matrix created once; every step
-    re-assembles it (u* changes) and solves with LU (``numerics.linear_solver = "mumps"``)
+    re-assembles its convection part (u* changes) and solves with LU (``numerics.linear_solver = "mumps"``)
     or GMRES with a fieldsplit Schur preconditioner (``krylov``,
     :func:`fdfem.fluid.linear_solvers.schur_solver`); PETSc prefix ``fluid_coupled_``.
     """
@@ -53,28 +53,75 @@ class CoupledSolver(MixedUnknowns, UnsteadySolver):
         return (PREFIX,)
 
     def _compile(self) -> None:
-        """The step's forms, matrix, vector and solver (once)."""
+        """The step's forms, matrices, vector and solver (once).  The matrix is split by
+        what changes: the convection (and forcing) part is assembled every step, the
+        Stokes part nu K - B - B^T and the velocity mass M once (Dirichlet rows and
+        columns zero); A = N(u*) + (nu K - B - B^T) + (a0/dt) M."""
         (u, p), (v, q) = ufl.split(ufl.TrialFunction(self.W)), ufl.split(ufl.TestFunction(self.W))
         a0, a1, a2 = self.bdf
         dt = self.dt
-        a = ((a0 / dt) * ufl.inner(u, v) + ufl.inner(ufl.dot(ufl.grad(u), self._advecting()), v)
-             + self.nu * ufl.inner(ufl.grad(u), ufl.grad(v))
-             - p * ufl.div(v) - q * ufl.div(u)) * ufl.dx
+        mass = ufl.inner(u, v) * ufl.dx
+        stokes = (self.nu * ufl.inner(ufl.grad(u), ufl.grad(v))
+                  - p * ufl.div(v) - q * ufl.div(u)) * ufl.dx
+        convection = ufl.inner(ufl.dot(ufl.grad(u), self._advecting()), v) * ufl.dx
         L = -ufl.inner((a1 * self.u_n + a2 * self.u_nn) / dt, v) * ufl.dx
         f_lhs, f_rhs = self._forcing_terms(u, v)          # the forcing s of eq. (2)
         if f_lhs is not None:
-            a += f_lhs
+            convection += f_lhs
             L += f_rhs
-        self._a = fem.form(a)
+        self._a = fem.form((a0 / dt) * mass + convection + stokes)   # the lifting's form
+        self._a_step = fem.form(convection)
         self._L = fem.form(L)
         self._A = compat.create_matrix(self._a)
+        self._A_fixed = {}
+        for name, form in (("stokes", stokes), ("mass", mass)):
+            mat = compat.create_matrix(self._a)             # A's pattern: axpy without search
+            compat.assemble_matrix(mat, fem.form(form), bcs=self.bcs, diagonal=0.0)
+            mat.assemble()
+            self._A_fixed[name] = mat
         self._b = compat.create_vector(self._L)
         if self.package == "krylov":
-            self._ksp = schur_solver(self.comm, self._A, PREFIX, self.spaces.index_sets(self.comm),
-                                     self.scene.numerics.rtol, self.options)
+            a0 = self.bdf[0]
+            self.krylov = SaddlePointSolver(
+                self.comm, self._A, PREFIX, self.spaces.index_sets(self.comm),
+                self.scene.numerics.rtol, self.options, self._schur_operators,
+                alpha=lambda: float(a0.value) / float(self.dt.value), nu=float(self.nu.value))
+            self._ksp = self.krylov.ksp
         else:
             self._ksp = lu_solver(self.comm, self._A, PREFIX, self.package, self.options)
         self.iterations = 0
+
+    def _schur_operators(self) -> tuple[PETSc.Mat, PETSc.Mat]:
+        """The pressure Laplacian L_p (p = 0 on outflows, or the pin) and mass matrix M_p
+        of the Cahouet--Chabard Schur approximation, in the pressure split's numbering
+        (assembled on W, the pressure block extracted; collective, once)."""
+        (_, p), (_, q) = ufl.split(ufl.TrialFunction(self.W)), ufl.split(ufl.TestFunction(self.W))
+        if self.boundaries.has_outflow:
+            fdim = self.mesh.topology.dim - 1
+            dofs = fem.locate_dofs_topological((self.W.sub(1), self.Q), fdim,
+                                               self.boundaries.outflow_facets)
+            p_bcs = [fem.dirichletbc(fem.Function(self.Q), dofs, self.W.sub(1))]
+        else:
+            p_bcs = [bc for bc in self.bcs if bc not in self.boundaries.bcs]   # the pin
+        p_dofs = self.spaces.index_sets(self.comm)[1]
+        out = []
+        for form, bcs in ((ufl.inner(ufl.grad(p), ufl.grad(q)) * ufl.dx, p_bcs),
+                          (p * q * ufl.dx, [])):
+            full = compat.assemble_matrix(fem.form(form), bcs=bcs)
+            full.assemble()
+            out.append(full.createSubMatrix(p_dofs, p_dofs))
+            full.destroy()
+        return out[0], out[1]
+
+    def _assemble_matrix(self) -> None:
+        """A <- N(u*) (bc rows of the identity) + the fixed parts (collective)."""
+        A = self._A
+        A.zeroEntries()
+        compat.assemble_matrix(A, self._a_step, bcs=self.bcs)
+        A.assemble()
+        same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
+        A.axpy(1.0, self._A_fixed["stokes"], same)
+        A.axpy(float(self.bdf[0].value) / float(self.dt.value), self._A_fixed["mass"], same)
 
     def step(self) -> None:
         """Advance from t to t + dt: one linear BDF2 (first step BDF1) system (collective)."""
@@ -82,13 +129,16 @@ class CoupledSolver(MixedUnknowns, UnsteadySolver):
         self.t += float(self.dt.value)
         with self._timed("assembly"):
             self.boundaries.update(self.t)
-            assemble_system(self._A, self._a, self._b, self._L, self.bcs)
+            self._assemble_matrix()
+            assemble_rhs(self._b, self._L, self._a, self.bcs)
         with self._timed("solve"):
             self._ksp.setOperators(self._A)
             if self.package == "krylov":
-                with self.options.applied(PREFIX, SCHUR_DEFAULTS):   # sub-solvers set up here
-                    self._ksp.solve(self._b, compat.petsc_vec(self.w))
-                self.iterations += self._ksp.getIterationNumber()
+                # the first BDF2 step's u* = 2u^1 - u^0 doubles an impulsive start's
+                # velocity: its AMG is a poor preconditioner for later steps (110 instead
+                # of 17 iterations on DFG 2D-2), so the first three steps set up their own
+                self.iterations += self.krylov.solve(self._b, compat.petsc_vec(self.w),
+                                                     setup=self.step_count < 3)
             else:
                 self._ksp.solve(self._b, compat.petsc_vec(self.w))
             check_converged(self._ksp, "coupled step", self.t)

@@ -15,7 +15,7 @@ from petsc4py import PETSc
 from fdfem import compat
 
 __all__ = ["SceneOptions", "NO_OPTIONS", "SCHUR_DEFAULTS", "lu_solver", "krylov_solver",
-           "schur_solver", "assemble_rhs", "assemble_system", "check_converged"]
+           "schur_solver", "CahouetChabard", "SaddlePointSolver", "assemble_rhs", "assemble_system", "check_converged"]
 
 
 class SceneOptions:
@@ -112,13 +112,13 @@ def schur_solver(comm, A: PETSc.Mat, prefix: str, fields: tuple[PETSc.IS, PETSc.
                  rtol: float, options: SceneOptions = NO_OPTIONS) -> PETSc.KSP:
     """GMRES on the saddle-point system [[F, B^T], [B, 0]] of a Taylor--Hood step with a
     block-triangular (fieldsplit Schur, upper) preconditioner: one BoomerAMG cycle on
-    the velocity block F (sub-prefix ``fieldsplit_u_``) and, for the Schur complement
-    S = -B F^-1 B^T, S_p = -B diag(F)^-1 B^T (PETSc's ``selfp``; diag(F) ~ a0/dt M
-    makes it the pressure Laplacian of the time-dependent problem) with one BoomerAMG
-    cycle (``fieldsplit_p_``).  Flexible GMRES is not needed: every inner solve is one
-    fixed preconditioner application.  Right preconditioning: ``numerics.rtol`` bounds
-    the true residual relative to |b| (whose Dirichlet rows dominate it; rtol 1e-10 gives
-    the LU forces to ~1e-8, the scene default 1e-8 to ~1e-6).  The sub-solvers' defaults
+    the velocity block F (sub-prefix ``fieldsplit_u_``) and a preconditioner of the Schur
+    complement S = -B F^-1 B^T on ``fieldsplit_p_`` (PETSc's ``selfp`` with one BoomerAMG
+    cycle by default; :class:`SaddlePointSolver` puts :class:`CahouetChabard` there).
+    Flexible GMRES is not needed: every inner solve is one fixed preconditioner
+    application.  Right preconditioning: ``numerics.rtol`` bounds the true residual
+    relative to |b| (whose Dirichlet rows dominate it; rtol 1e-10 gives the LU forces to
+    ~1e-8, the scene default 1e-8 to ~1e-6).  The sub-solvers' defaults
     (:data:`SCHUR_DEFAULTS`) must be applied around the first solve.
     """
     ksp = PETSc.KSP().create(comm)
@@ -136,6 +136,149 @@ def schur_solver(comm, A: PETSc.Mat, prefix: str, fields: tuple[PETSc.IS, PETSc.
     with options.applied(prefix, SCHUR_DEFAULTS):
         ksp.setFromOptions()
     return ksp
+
+
+class CahouetChabard:
+    """PETSc python PC for the Schur complement of the BDF step (Cahouet & Chabard 1988):
+
+        S = -B (alpha M + nu K + N)^-1 B^T,   S^-1 ~ -(alpha L_p^-1 + nu M_p^-1),
+
+    alpha = a0/dt, L_p the pressure Laplacian (Neumann on velocity-Dirichlet boundaries,
+    Dirichlet on outflows, where the do-nothing condition leaves u free), M_p the
+    pressure mass matrix.  For alpha h^2 >> nu (the time steps of the DFG scenes) the
+    first term dominates and S is a time-step-scaled Laplacian; for large dt the second
+    takes over (the Stokes limit).  Both matrices are fixed, so their preconditioners
+    (``fieldsplit_p_laplace_``: one BoomerAMG cycle, ``fieldsplit_p_mass_``: Jacobi)
+    are set up once for the whole run; convection is left out of S (Re_h small).
+    """
+
+    def __init__(self, laplace: PETSc.KSP, mass: PETSc.KSP, alpha: typing.Callable[[], float],
+                 nu: float) -> None:
+        self.laplace, self.mass, self.alpha, self.nu = laplace, mass, alpha, nu
+        self._work: PETSc.Vec | None = None
+
+    def setUp(self, pc: PETSc.PC) -> None:  # noqa: N802 (petsc4py protocol)
+        """Nothing depends on the step's matrix."""
+
+    def apply(self, pc: PETSc.PC, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        """y = -(alpha L_p^-1 x + nu M_p^-1 x)."""
+        if self._work is None:
+            self._work = x.duplicate()
+        self.laplace.solve(x, y)
+        self.mass.solve(x, self._work)
+        y.scale(-self.alpha())
+        y.axpy(-self.nu, self._work)
+
+
+# fdfem's choices for the step's preconditioner (prefix + key; measured on DFG 2D-2, see
+# docs/notes-krylov.md): PETSc's selfp Schur approximation (12 GMRES iterations a step at
+# level 2 against 19 with Cahouet--Chabard, and cheaper per step), block-Jacobi ILU(0) on
+# the velocity block (BoomerAMG there needs > 1000 iterations on the first BDF2 step at
+# level 2), one set-up serving 10 steps; and for the Cahouet--Chabard sub-solves (prefix +
+# ``fieldsplit_p_laplace_`` / ``fieldsplit_p_mass_``).
+SADDLE_POINT_DEFAULTS = {"fdfem_schur": "selfp",    # or "cahouet_chabard"
+                         "fdfem_pc_reuse": "10",    # steps one preconditioner set-up serves
+                         "fdfem_pc_rebuild_growth": "2.0"}   # or sooner, when iterations grow
+STEP_DEFAULTS = {"fieldsplit_u_pc_type": "bjacobi"}
+CAHOUET_CHABARD_DEFAULTS = {"fieldsplit_p_laplace_ksp_type": "preonly",
+                            "fieldsplit_p_laplace_pc_type": "hypre",
+                            "fieldsplit_p_laplace_pc_hypre_type": "boomeramg",
+                            "fieldsplit_p_mass_ksp_type": "preonly",
+                            "fieldsplit_p_mass_pc_type": "jacobi"}
+
+
+class SaddlePointSolver:
+    """The Krylov solve of the monolithic step: :func:`schur_solver`, the Schur
+    approximation (``fdfem_schur``: ``cahouet_chabard`` from the fixed pressure Laplacian
+    and mass matrix, or PETSc's ``selfp``) and the re-use of the preconditioner across
+    steps (``fdfem_pc_reuse`` = k: the AMG of F is set up again after k steps, or as soon
+    as a solve needs more than ``fdfem_pc_rebuild_growth`` times the iterations of the
+    first solve after the last set-up, or when alpha changes).  All of them are options
+    of ``prefix``, settable from the scene's ``[petsc.PREFIX]`` table.
+    """
+
+    ksp: PETSc.KSP
+    iterations: int                        # outer GMRES iterations so far
+    setups: int                            # preconditioner set-ups so far
+    history: list[int]                     # GMRES iterations per solve
+
+    def __init__(self, comm, A: PETSc.Mat, prefix: str, fields: tuple[PETSc.IS, PETSc.IS],
+                 rtol: float, options: SceneOptions,
+                 schur_operators: typing.Callable[[], tuple[PETSc.Mat, PETSc.Mat]],
+                 alpha: typing.Callable[[], float], nu: float) -> None:
+        self.prefix, self.options, self.alpha, self.nu = prefix, options, alpha, nu
+        with options.applied(prefix, SADDLE_POINT_DEFAULTS):
+            opts = PETSc.Options(prefix)
+            self.schur = opts.getString("fdfem_schur")
+            self.reuse = max(1, opts.getInt("fdfem_pc_reuse"))
+            self.growth = opts.getReal("fdfem_pc_rebuild_growth")
+        if self.schur not in ("cahouet_chabard", "selfp"):
+            from fdfem.scene.config import ConfigError
+            raise ConfigError(f"petsc.{prefix}: fdfem_schur = '{self.schur}'; "
+                              "use 'cahouet_chabard' or 'selfp'")
+        defaults = {**SCHUR_DEFAULTS, **STEP_DEFAULTS}
+        if self.schur == "cahouet_chabard":
+            defaults["pc_fieldsplit_schur_precondition"] = "a11"   # unused: the PC is ours
+            defaults["fieldsplit_p_pc_type"] = "none"                # replaced at the set-up
+            del defaults["fieldsplit_p_pc_hypre_type"]
+            defaults.update(CAHOUET_CHABARD_DEFAULTS)
+        self.defaults = defaults
+        self._schur_operators = schur_operators
+        self.ksp = schur_solver(comm, A, prefix, fields, rtol, options)
+        with options.applied(prefix, defaults):
+            self.ksp.setFromOptions()
+        self.iterations = self.setups = 0
+        self.history = []
+        self._age = 0                      # solves since the last set-up
+        self._reference = 0                # iterations of the first solve after it
+        self._alpha_at_setup = None
+        self._configured = False
+
+    def _configure(self) -> None:
+        """At the first solve: the sub-KSPs exist after the fieldsplit's set-up; the
+        Schur block gets :class:`CahouetChabard` (its two solves set up once)."""
+        pc = self.ksp.getPC()
+        with self.options.applied(self.prefix, self.defaults):
+            self.ksp.setUp()
+            if self.schur == "cahouet_chabard":
+                laplace, mass = self._schur_operators()
+                solves = []
+                for name, mat in (("laplace", laplace), ("mass", mass)):
+                    sub = PETSc.KSP().create(self.ksp.comm)
+                    sub.setOperators(mat)
+                    sub.setOptionsPrefix(f"{self.prefix}fieldsplit_p_{name}_")
+                    sub.setFromOptions()
+                    sub.setUp()
+                    solves.append(sub)
+                self.cahouet_chabard = CahouetChabard(solves[0], solves[1], self.alpha, self.nu)
+                schur_pc = pc.getFieldSplitSubKSP()[1].getPC()
+                schur_pc.setType(PETSc.PC.Type.PYTHON)
+                schur_pc.setPythonContext(self.cahouet_chabard)
+        self._configured = True
+
+    def solve(self, b: PETSc.Vec, x: PETSc.Vec, setup: bool = False) -> int:
+        """x <- A^-1 b (x the initial guess); returns the GMRES iterations (collective).
+        ``setup``: set the preconditioner up on this matrix whatever the re-use rule says."""
+        alpha = self.alpha()
+        rebuild = (setup or not self._configured or self._age >= self.reuse
+                   or alpha != self._alpha_at_setup
+                   or (self._age > 1 and self.history[-1] > self.growth * max(self._reference, 1)))
+        pc = self.ksp.getPC()
+        pc.setReusePreconditioner(not rebuild)
+        if not self._configured:
+            self._configure()
+        if rebuild:
+            self._age, self._alpha_at_setup = 0, alpha
+            self.setups += 1
+        with self.options.applied(self.prefix, self.defaults):   # a re-set-up reads them
+            self.ksp.solve(b, x)
+        its = self.ksp.getIterationNumber()
+        if self._age == 0:
+            self._reference = its
+        self._age += 1
+        self.iterations += its
+        self.history.append(its)
+        return its
 
 
 def assemble_rhs(b: PETSc.Vec, L, a, bcs, x0: PETSc.Vec | None = None, scale: float = 1.0) -> None:
