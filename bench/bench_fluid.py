@@ -1,7 +1,12 @@
-"""DFG 2D-2 (Re 100): accuracy of St and Cd_max against cost, both schemes, 1 and 2 ranks.
+"""DFG 2D-2 (Re 100): accuracy of St and Cd_max against cost, all schemes, 1 and 2 ranks.
 
     .venv/bin/python bench/bench_fluid.py                  # the full table (long: ~1-2 h)
     .venv/bin/python bench/bench_fluid.py --levels 0 --ranks 1 --schemes coupled
+
+Schemes: ``coupled`` (monolithic BDF2, LU), ``krylov`` (the same scheme with
+``numerics.linear_solver = "krylov"``: GMRES + fieldsplit Schur; its GMRES iterations per
+step and preconditioner set-ups are in the ``its_per_step`` / ``pc_setups`` columns) and
+``projection`` (its momentum + pressure + correction iterations per step).
 
 Every case runs ``demos/dfg-2d-2.toml`` (kick-started, analysis over the last periods)
 with the mesh level and time step overridden, in its own process (``mpirun -n R`` for
@@ -34,7 +39,10 @@ PEER = {"wall_per_sim_s": 650.0, "Cd_max_err": 0.009, "St_err": -0.008, "cells":
 LEVELS = [(0.04, 0.006), (0.03, 0.0045), (0.02, 0.003), (0.014, 0.002)]
 FIELDS = ["scheme", "level", "h", "h_cylinder", "dt", "ranks", "dofs", "steps", "Cd_max", "St",
           "Cl_max", "Cd_max_err", "St_err", "Cl_max_err", "wall_per_sim_s", "step_s",
-          "assembly_s", "solve_s", "cpu_rank0_s", "load"]
+          "assembly_s", "solve_s", "cpu_rank0_s", "load", "its_per_step", "pc_setups"]
+# --scheme names: the scene's time.scheme and linear solver
+SCHEMES = {"coupled": ("coupled", "mumps"), "krylov": ("coupled", "krylov"),
+           "projection": ("projection", "mumps")}
 
 
 def worker(args: argparse.Namespace) -> None:
@@ -48,13 +56,16 @@ def worker(args: argparse.Namespace) -> None:
     from fdfem.scene.schema import load_scene
 
     h, hc = LEVELS[args.level]
-    scene = load_scene(SCENE, [f"time.scheme='{args.scheme}'", f"time.dt={args.dt}",
+    time_scheme, linear_solver = SCHEMES[args.scheme]
+    scene = load_scene(SCENE, [f"time.scheme='{time_scheme}'", f"time.dt={args.dt}",
+                               f"numerics.linear_solver='{linear_solver}'",
                                f"mesh.h={h}", f"mesh.params.h_cylinder={hc}"])
     md = build_mesh(scene.mesh)
     solver = make_fluid_solver(md.mesh, md.facet_tags, md.groups, scene)
     monitor = FlowMonitor(solver, scene, md.facet_tags, md.groups)
     solver.step()  # JIT and first factorisation outside the timing
     monitor.record(solver.t)
+    its0 = _iterations(solver)
     comm = MPI.COMM_WORLD
     comm.barrier()
     cpu0, wall0 = time.process_time(), time.perf_counter()
@@ -77,7 +88,18 @@ def worker(args: argparse.Namespace) -> None:
                "wall_per_sim_s": wall / (solver.t - t_timed0), "step_s": wall / steps,
                "assembly_s": solver.timings["assembly"], "solve_s": solver.timings["solve"],
                "cpu_rank0_s": cpu, "load": os.getloadavg()[0]}
+        if args.scheme != "coupled":
+            row["its_per_step"] = (_iterations(solver) - its0) / steps
+        if args.scheme == "krylov":
+            row["pc_setups"] = solver.krylov.setups
         print("RESULT " + json.dumps(row), flush=True)
+
+
+def _iterations(solver) -> int:
+    """Krylov iterations so far (GMRES of the coupled step, or the sum of the projection's
+    sub-solves)."""
+    its = solver.iterations
+    return sum(its.values()) if isinstance(its, dict) else its
 
 
 def run_case(scheme: str, level: int, dt: float, ranks: int) -> dict:
@@ -119,7 +141,7 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, key, label in ((axes[0], "St_err", "|St error|"), (axes[1], "Cd_max_err", "|Cd_max error|")):
-        for scheme, marker in (("coupled", "o"), ("projection", "s")):
+        for scheme, marker in (("coupled", "o"), ("krylov", "^"), ("projection", "s")):
             for ranks, fill in ((1, "full"), (2, "none")):
                 sel = [r for r in rows if r["scheme"] == scheme and r["ranks"] == ranks]
                 if not sel:
@@ -144,10 +166,11 @@ def plot(rows: list[dict], path: Path) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--scheme", default="coupled")
+    p.add_argument("--scheme", default="coupled", choices=sorted(SCHEMES))
     p.add_argument("--level", type=int, default=1)
     p.add_argument("--dt", type=float, default=0.005)
-    p.add_argument("--schemes", nargs="+", default=["coupled", "projection"])
+    p.add_argument("--schemes", nargs="+", default=["coupled", "krylov", "projection"],
+                   choices=sorted(SCHEMES))
     p.add_argument("--levels", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--dts", nargs="+", type=float, default=[0.005, 0.0025])
     p.add_argument("--ranks", nargs="+", type=int, default=[1, 2])
@@ -196,6 +219,18 @@ def main() -> None:
             if 1 in pair and 2 in pair:
                 print(f"speed-up on 2 ranks, {scheme} level {top} dt {dt}: "
                       f"{pair[1]['wall_per_sim_s'] / pair[2]['wall_per_sim_s']:.2f}")
+    by_case = {(r["scheme"], r["level"], r["dt"], r["ranks"]): r for r in rows}
+    for (scheme, level, dt, ranks), r in sorted(by_case.items()):
+        peer = by_case.get(("projection", level, dt, ranks))
+        if scheme == "krylov" and peer:             # the issue's goal: at most 2x at level 2
+            print(f"krylov / projection, level {level} dt {dt} {ranks} rank(s): wall "
+                  f"{r['wall_per_sim_s'] / peer['wall_per_sim_s']:.2f}, CPU "
+                  f"{r['cpu_rank0_s'] / peer['cpu_rank0_s']:.2f} ({r['its_per_step']:.1f} GMRES "
+                  f"iterations a step)")
+        lu = by_case.get(("coupled", level, dt, ranks))
+        if scheme == "krylov" and lu:               # same figures as LU to solver tolerance
+            print(f"krylov - LU, level {level} dt {dt} {ranks} rank(s): " + ", ".join(
+                f"{k} {r[k] - lu[k]:+.2e}" for k in ("Cd_max", "Cl_max", "St")))
 
 
 if __name__ == "__main__":
