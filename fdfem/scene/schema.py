@@ -107,7 +107,7 @@ class NumericsConfig:
     # and without it the zero pressure block of the saddle-point matrix gives zero pivots
     linear_solver: Literal["mumps", "krylov"] = param(
         "mumps", "coupled/steady: 'mumps' (direct LU), or 'krylov' (coupled only: GMRES with a "
-        "fieldsplit Schur preconditioner, AMG blocks)")
+        "fieldsplit Schur preconditioner; its choices under [petsc.fluid_coupled_])")
     rtol: float = param(1e-8, "relative tolerance of Krylov solves", gt=0, lt=1)
     newton_rtol: float = param(1e-10, "steady: Newton tolerance", gt=0, lt=1)
     newton_max_it: int = param(25, "steady: Newton iterations", ge=1)
