@@ -1,45 +1,18 @@
-"""Solver choices of the scene: the Krylov path of the coupled scheme (same figures as LU)
-and PETSc options from ``[petsc.PREFIX]`` tables."""
+"""Solver choices of the scene and PETSc options from ``[petsc.PREFIX]`` tables (the Krylov
+path of the coupled scheme against LU: tests/test_krylov.py)."""
 import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from petsc4py import PETSc
 
 from fdfem.fluid import make_fluid_solver
-from fdfem.fluid.diagnostics import FlowMonitor
 from fdfem.meshing import build_mesh
 from fdfem.scene.config import ConfigError
 from fdfem.scene.schema import load_scene, scene_from_dict
 
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
-COARSE_DFG2 = ["mesh.h=0.1", "mesh.params={h_cylinder = 0.02, order = 2}", "time.dt=0.01",
-               "time.t_end=0.2", "numerics.rtol=1e-10"]
-
-
-def _dfg2_forces(linear_solver: str, steps: int = 12):
-    scene = load_scene(DEMOS / "dfg-2d-2.toml", COARSE_DFG2 + [f"numerics.linear_solver='{linear_solver}'"])
-    md = build_mesh(scene.mesh)
-    solver = make_fluid_solver(md.mesh, md.facet_tags, md.groups, scene)
-    monitor = FlowMonitor(solver, scene, md.facet_tags, md.groups)
-    for _ in range(steps):
-        solver.step()
-        monitor.record(solver.t)
-    series = monitor.series()
-    return solver, np.array([series["Cd"], series["Cl"], series["delta_p"]])
-
-
-def test_krylov_gives_the_lu_figures():
-    """Coarse DFG 2D-2 (kick-started, Cl up to 1.2), 12 steps: GMRES + fieldsplit Schur
-    at rtol 1e-10 gives LU's Cd, Cl, delta_p to 1e-6 of their size (measured 2.5e-8)."""
-    _, lu = _dfg2_forces("mumps")
-    solver, krylov = _dfg2_forces("krylov")
-    assert solver._ksp.getType() == "gmres" and solver._ksp.getPC().getType() == "fieldsplit"
-    assert solver.iterations > 0
-    scale = np.abs(lu).max(axis=1, keepdims=True)
-    assert np.all(np.abs(krylov - lu) <= 1e-6 * scale), np.abs(krylov - lu).max(axis=1)
 
 
 def test_krylov_is_not_offered_for_the_steady_scheme():

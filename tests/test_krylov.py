@@ -40,10 +40,11 @@ def lu_forces():
 
 @pytest.mark.parametrize("schur", ["selfp", "cahouet_chabard"])
 def test_both_schur_approximations_give_the_lu_forces(lu_forces, schur):
-    """rtol 1e-10: Cd, Cl, delta_p equal LU's to 1e-6 of their size (measured 1e-8), the
+    """rtol 1e-10: Cd, Cl, delta_p equal LU's to 1e-6 of their size (measured 2.5e-8), the
     preconditioner set up on steps 1-3 and then once per 10 steps."""
     solver, krylov = _dfg2("krylov", [f"{P}.fdfem_schur='{schur}'"])
-    assert solver.krylov.schur == schur
+    assert solver._ksp.getType() == "gmres" and solver._ksp.getPC().getType() == "fieldsplit"
+    assert solver.krylov.schur == schur and solver.iterations > 0
     pc_type = solver._ksp.getPC().getFieldSplitSubKSP()[1].getPC().getType()
     assert pc_type == ("python" if schur == "cahouet_chabard" else "hypre")
     scale = np.abs(lu_forces).max(axis=1, keepdims=True)
