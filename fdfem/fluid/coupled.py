@@ -32,16 +32,19 @@ class CoupledSolver(MixedUnknowns, UnsteadySolver):
         div u = 0                                                   # eqs (1)-(2)
 
     One mixed function ``w = (u, p)`` in W = P_k^d x P_(k-1); ``u``/``p`` are its copies
-    in V and Q.  The forms are compiled and the matrix created once; every step
-    re-assembles its convection part (u* changes) and solves with LU (``numerics.linear_solver = "mumps"``)
-    or GMRES with a fieldsplit Schur preconditioner (``krylov``,
-    :func:`fdfem.fluid.linear_solvers.schur_solver`); PETSc prefix ``fluid_coupled_``.
+    in V and Q.  The forms are compiled and the matrices created once; every step
+    re-assembles the convection part (u* changes) and solves with LU
+    (``numerics.linear_solver = "mumps"``) or GMRES with a fieldsplit Schur
+    preconditioner re-used across steps (``krylov``,
+    :class:`fdfem.fluid.linear_solvers.SaddlePointSolver`); PETSc prefix ``fluid_coupled_``.
     """
 
     _A: PETSc.Mat                          # the step's matrix (pattern fixed, values per step)
+    _A_fixed: dict[str, PETSc.Mat]         # "stokes" (nu K - B - B^T) and "mass" (M), once
     _b: PETSc.Vec
     _ksp: PETSc.KSP
     iterations: int                        # GMRES iterations so far (krylov)
+    krylov: SaddlePointSolver              # the Krylov solve (krylov only)
 
     def __init__(self, mesh, facet_tags, groups: dict[str, int], scene: "Scene",
                  forcing: ForcingFactory | None = None) -> None:

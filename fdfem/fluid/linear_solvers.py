@@ -13,6 +13,7 @@ from contextlib import contextmanager
 from petsc4py import PETSc
 
 from fdfem import compat
+from fdfem.scene.config import ConfigError
 
 __all__ = ["SceneOptions", "NO_OPTIONS", "SCHUR_DEFAULTS", "lu_solver", "krylov_solver",
            "schur_solver", "CahouetChabard", "SaddlePointSolver", "assemble_rhs", "assemble_system", "check_converged"]
@@ -66,8 +67,7 @@ NO_OPTIONS = SceneOptions({})
 # at the first solve: apply them there with ``SceneOptions.applied(prefix, SCHUR_DEFAULTS)``)
 SCHUR_DEFAULTS = {"pc_fieldsplit_type": "schur", "pc_fieldsplit_schur_fact_type": "upper",
                   "pc_fieldsplit_schur_precondition": "selfp",
-                  "fieldsplit_u_ksp_type": "preonly", "fieldsplit_u_pc_type": "hypre",
-                  "fieldsplit_u_pc_hypre_type": "boomeramg",
+                  "fieldsplit_u_ksp_type": "preonly", "fieldsplit_u_pc_type": "bjacobi",
                   "fieldsplit_p_ksp_type": "preonly", "fieldsplit_p_pc_type": "hypre",
                   "fieldsplit_p_pc_hypre_type": "boomeramg"}
 
@@ -111,8 +111,8 @@ def krylov_solver(comm, A: PETSc.Mat, prefix: str, ksp_type: str, pc_type: str,
 def schur_solver(comm, A: PETSc.Mat, prefix: str, fields: tuple[PETSc.IS, PETSc.IS],
                  rtol: float, options: SceneOptions = NO_OPTIONS) -> PETSc.KSP:
     """GMRES on the saddle-point system [[F, B^T], [B, 0]] of a Taylor--Hood step with a
-    block-triangular (fieldsplit Schur, upper) preconditioner: one BoomerAMG cycle on
-    the velocity block F (sub-prefix ``fieldsplit_u_``) and a preconditioner of the Schur
+    block-triangular (fieldsplit Schur, upper) preconditioner: one block-Jacobi ILU(0)
+    application on the velocity block F (sub-prefix ``fieldsplit_u_``) and one of the Schur
     complement S = -B F^-1 B^T on ``fieldsplit_p_`` (PETSc's ``selfp`` with one BoomerAMG
     cycle by default; :class:`SaddlePointSolver` puts :class:`CahouetChabard` there).
     Flexible GMRES is not needed: every inner solve is one fixed preconditioner
@@ -173,13 +173,12 @@ class CahouetChabard:
 # fdfem's choices for the step's preconditioner (prefix + key; measured on DFG 2D-2, see
 # docs/notes-krylov.md): PETSc's selfp Schur approximation (12 GMRES iterations a step at
 # level 2 against 19 with Cahouet--Chabard, and cheaper per step), block-Jacobi ILU(0) on
-# the velocity block (BoomerAMG there needs > 1000 iterations on the first BDF2 step at
-# level 2), one set-up serving 10 steps; and for the Cahouet--Chabard sub-solves (prefix +
-# ``fieldsplit_p_laplace_`` / ``fieldsplit_p_mass_``).
+# the velocity block (:data:`SCHUR_DEFAULTS`; BoomerAMG there needs > 1000 iterations on
+# the first BDF2 step at level 2), one set-up serving 10 steps; and for the
+# Cahouet--Chabard sub-solves (prefix + ``fieldsplit_p_laplace_`` / ``fieldsplit_p_mass_``).
 SADDLE_POINT_DEFAULTS = {"fdfem_schur": "selfp",    # or "cahouet_chabard"
                          "fdfem_pc_reuse": "10",    # steps one preconditioner set-up serves
                          "fdfem_pc_rebuild_growth": "2.0"}   # or sooner, when iterations grow
-STEP_DEFAULTS = {"fieldsplit_u_pc_type": "bjacobi"}
 CAHOUET_CHABARD_DEFAULTS = {"fieldsplit_p_laplace_ksp_type": "preonly",
                             "fieldsplit_p_laplace_pc_type": "hypre",
                             "fieldsplit_p_laplace_pc_hypre_type": "boomeramg",
@@ -191,7 +190,8 @@ class SaddlePointSolver:
     """The Krylov solve of the monolithic step: :func:`schur_solver`, the Schur
     approximation (``fdfem_schur``: ``cahouet_chabard`` from the fixed pressure Laplacian
     and mass matrix, or PETSc's ``selfp``) and the re-use of the preconditioner across
-    steps (``fdfem_pc_reuse`` = k: the AMG of F is set up again after k steps, or as soon
+    steps (``fdfem_pc_reuse`` = k: F's ILU and the Schur block's AMG are set up again
+    after k steps, or as soon
     as a solve needs more than ``fdfem_pc_rebuild_growth`` times the iterations of the
     first solve after the last set-up, or when alpha changes).  All of them are options
     of ``prefix``, settable from the scene's ``[petsc.PREFIX]`` table.
@@ -213,10 +213,9 @@ class SaddlePointSolver:
             self.reuse = max(1, opts.getInt("fdfem_pc_reuse"))
             self.growth = opts.getReal("fdfem_pc_rebuild_growth")
         if self.schur not in ("cahouet_chabard", "selfp"):
-            from fdfem.scene.config import ConfigError
             raise ConfigError(f"petsc.{prefix}: fdfem_schur = '{self.schur}'; "
                               "use 'cahouet_chabard' or 'selfp'")
-        defaults = {**SCHUR_DEFAULTS, **STEP_DEFAULTS}
+        defaults = dict(SCHUR_DEFAULTS)
         if self.schur == "cahouet_chabard":
             defaults["pc_fieldsplit_schur_precondition"] = "a11"   # unused: the PC is ours
             defaults["fieldsplit_p_pc_type"] = "none"                # replaced at the set-up
