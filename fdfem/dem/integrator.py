@@ -8,9 +8,10 @@ the gyroscopic term.  The scheme is second order, time reversible and symplectic
 keeps the world angular momentum of a torque-free body to round-off and its energy
 bounded (no drift).  2D bodies move in the xy-plane and rotate about z.
 
-The kernels work on the arrays of :class:`fdfem.dem.rigid.RigidBodies` (all bodies
-at once, numba) and are called both from Python and from the fused DEM sub-cycle
-(:mod:`fdfem.dem.kernels`).
+The kernels work on the arrays of :class:`fdfem.dem.rigid.RigidBodies`, on all bodies
+(``kick``, ``drift``, ``update_omega``, called from Python) or on a list of them
+(``*_bodies``: the bodies that the fused DEM sub-cycle of :mod:`fdfem.dem.kernels`
+does not advance inline).
 """
 from __future__ import annotations
 
@@ -20,9 +21,10 @@ import numba
 import numpy as np
 
 from fdfem.dem.quaternion import (rotate_about_body_axis, rotate_about_world_axis,
-                                  rotate_to_body, rotate_to_world)
+                                  rotate_by_half_angle, rotate_to_body, rotate_to_world)
 
-__all__ = ["FIXED", "FREE", "AXIS", "PRESCRIBED", "MOTIONS", "kick", "drift", "update_omega"]
+__all__ = ["FIXED", "FREE", "AXIS", "PRESCRIBED", "MOTIONS", "kick", "drift", "update_omega",
+           "kick_bodies", "drift_bodies", "omega_bodies"]
 
 # motion codes: fixed; free (6 DOF in 3D, 3 in 2D); rotation about a fixed world axis
 # through the fixed centre of mass (1 DOF); v(t), w(t) prescribed
@@ -50,9 +52,15 @@ def _free_rotor(q, lb, inertia, h):
 
 @numba.njit(cache=True)
 def kick(vel, angmom, force, torque, inv_mass, motion, axis, dim, h):
+    """:func:`kick_bodies` of every body."""
+    kick_bodies(np.arange(vel.shape[0]), vel, angmom, force, torque, inv_mass, motion, axis, dim, h)
+
+
+@numba.njit(cache=True)
+def kick_bodies(bodies, vel, angmom, force, torque, inv_mass, motion, axis, dim, h):
     """v += h F/m and L += h t (eq. (6)) for free bodies; axis bodies take the torque's
     axial part.  2D: no z motion, rotation about z only."""
-    for b in range(vel.shape[0]):
+    for b in bodies:
         mo = motion[b]
         if mo == FREE:
             for a in range(dim):
@@ -70,10 +78,18 @@ def kick(vel, angmom, force, torque, inv_mass, motion, axis, dim, h):
 
 @numba.njit(cache=True)
 def drift(pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, dim, h):
+    """:func:`drift_bodies` of every body."""
+    drift_bodies(np.arange(pos.shape[0]), pos, vel, quat, angmom, omega, principal, motion, axis,
+                 axis_inertia, dim, h)
+
+
+@numba.njit(cache=True)
+def drift_bodies(bodies, pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia,
+                 dim, h):
     """Positions and orientations over h: free bodies by v and the free-rotor splitting,
     axis bodies by a rotation about their axis, prescribed bodies by their (v, w)."""
     lb = np.empty(3)
-    for b in range(pos.shape[0]):
+    for b in bodies:
         mo = motion[b]
         if mo == FIXED:
             continue
@@ -83,10 +99,8 @@ def drift(pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, 
         if mo == FREE:
             if dim == 3 and principal[b, 0] == principal[b, 1] == principal[b, 2]:
                 # isotropic (spheres): w = L/I is constant, the exact rotation is one turn
-                ln = math.sqrt(angmom[b, 0] ** 2 + angmom[b, 1] ** 2 + angmom[b, 2] ** 2)
-                if ln > 0.0:
-                    rotate_about_world_axis(quat, b, angmom[b, 0] / ln, angmom[b, 1] / ln,
-                                            angmom[b, 2] / ln, h * ln / principal[b, 0])
+                f = 0.5 * h / principal[b, 0]
+                rotate_by_half_angle(quat, b, f * angmom[b, 0], f * angmom[b, 1], f * angmom[b, 2])
             elif dim == 3:
                 rotate_to_body(quat[b], angmom[b], lb)
                 _free_rotor(quat[b], lb, principal[b], h)
@@ -105,11 +119,18 @@ def drift(pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, 
 
 @numba.njit(cache=True)
 def update_omega(quat, angmom, omega, principal, motion, axis, axis_inertia, dim):
+    """:func:`omega_bodies` of every body."""
+    omega_bodies(np.arange(quat.shape[0]), quat, angmom, omega, principal, motion, axis,
+                 axis_inertia, dim)
+
+
+@numba.njit(cache=True)
+def omega_bodies(bodies, quat, angmom, omega, principal, motion, axis, axis_inertia, dim):
     """World angular velocity w = R I^-1 R^T L (free), (L.a/I_a) a (axis), 0 (fixed);
     prescribed bodies keep the w their callables set."""
     lb = np.empty(3)
     wb = np.empty(3)
-    for b in range(quat.shape[0]):
+    for b in bodies:
         mo = motion[b]
         if mo == FIXED:
             omega[b, 0] = omega[b, 1] = omega[b, 2] = 0.0

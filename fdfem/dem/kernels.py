@@ -18,10 +18,12 @@ step); the layouts, built by ``DemSystem``:
 from __future__ import annotations
 
 import numba
+import numpy as np
 
-from fdfem.dem.integrator import drift, kick, update_omega
+from fdfem.dem.integrator import FREE, drift_bodies, kick_bodies, omega_bodies
 from fdfem.dem.narrow_phase import pair_forces
-from fdfem.dem.pairs import build_pairs, merge_history, needs_rebuild
+from fdfem.dem.pairs import build_pairs, merge_history
+from fdfem.dem.quaternion import rotate_by_half_angle
 from fdfem.dem.walls import near_planes, plane_wall_forces
 
 __all__ = ["rebuild_lists", "contact_forces", "substeps"]
@@ -77,21 +79,129 @@ def contact_forces(bodies, loads, lists, walls, par, dt):
 
 
 @numba.njit(cache=True)
+def _sphere_bodies(motion, principal, dim):
+    """Mask of the bodies the fused pass advances inline (free, 3D, isotropic: w = L/I)
+    and the indices of the others (the general per-body kernels)."""
+    sphere = (motion == FREE) & (principal[:, 0] == principal[:, 1]) & (principal[:, 1] == principal[:, 2])
+    if dim != 3:
+        sphere[:] = False
+    return sphere, np.flatnonzero(~sphere)
+
+
+@numba.njit(cache=True)
+def _close_step(dt, dim, pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia,
+                inv_mass, force, torque, cforce, ctorque, fext, text, bodies):
+    """The totals F = F_c + F_ext and the closing kick(dt/2) of a step."""
+    for b in bodies:
+        for a in range(3):
+            force[b, a] = cforce[b, a] + fext[b, a]
+            torque[b, a] = ctorque[b, a] + text[b, a]
+    kick_bodies(bodies, vel, angmom, force, torque, inv_mass, motion, axis, dim, 0.5 * dt)
+    omega_bodies(bodies, quat, angmom, omega, principal, motion, axis, axis_inertia, dim)
+
+
+@numba.njit(cache=True)
+def _open_step(dt, dim, lim, pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia,
+               inv_mass, force, torque, cforce, ctorque, ref_pos, select, bodies):
+    """The opening kick(dt/2) and drift of a step, the contact loads zeroed for it;
+    True if a body moved by more than sqrt(lim) since ``ref_pos``."""
+    kick_bodies(bodies, vel, angmom, force, torque, inv_mass, motion, axis, dim, 0.5 * dt)
+    drift_bodies(bodies, pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia,
+                 dim, dt)
+    omega_bodies(bodies, quat, angmom, omega, principal, motion, axis, axis_inertia, dim)
+    moved = False
+    for b in bodies:
+        for a in range(3):
+            cforce[b, a] = 0.0
+            ctorque[b, a] = 0.0
+        if select[b]:
+            d = ((pos[b, 0] - ref_pos[b, 0]) ** 2 + (pos[b, 1] - ref_pos[b, 1]) ** 2
+                 + (pos[b, 2] - ref_pos[b, 2]) ** 2)
+            moved = moved or d > lim
+    return moved
+
+
+@numba.njit(cache=True)
+def _sphere_bodies(motion, principal, dim):
+    """Mask of the bodies the fused pass advances inline (free, 3D, isotropic: w = L/I)
+    and the indices of the others (the general per-body kernels)."""
+    sphere = (motion == FREE) & (principal[:, 0] == principal[:, 1]) & (principal[:, 1] == principal[:, 2])
+    if dim != 3:
+        sphere[:] = False
+    return sphere, np.flatnonzero(~sphere)
+
+
+@numba.njit(cache=True)
+def _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega, principal, motion,
+               axis, axis_inertia, inv_mass, force, torque, cforce, ctorque, fext, text, ref_pos,
+               select):
+    """The closing half of one step and the opening half of the next in one pass over the
+    bodies (:func:`_close_step` then :func:`_open_step`, the same numbers in the same
+    order per body).  Spheres (``sphere``) inline: (h F) / m, w = L/I and one turn
+    exp(h L / 2I) as in the integrator's kernels (a call per body costs more than the
+    work, in numba's reference counting), their totals F, T kept in registers (the
+    sub-cycle's last :func:`_close_step` writes them); the others through those
+    kernels.  Returns True if a body moved by more than sqrt(lim) since ``ref_pos``."""
+    h = 0.5 * dt
+    dmax = 0.0
+    for b in range(pos.shape[0]):
+        if not sphere[b]:
+            continue
+        im = inv_mass[b]
+        inertia = principal[b, 0]
+        d = 0.0
+        for a in range(3):
+            fa = cforce[b, a] + fext[b, a]             # force/torque written at the end
+            ta = ctorque[b, a] + text[b, a]
+            v = vel[b, a] + h * fa * im                    # eq. (6): closing kick
+            v += h * fa * im                               # opening kick of the next step
+            vel[b, a] = v
+            l = angmom[b, a] + h * ta
+            l += h * ta
+            angmom[b, a] = l
+            x = pos[b, a] + dt * v
+            pos[b, a] = x
+            e = x - ref_pos[b, a]
+            d += e * e
+            omega[b, a] = l / inertia
+            cforce[b, a] = 0.0
+            ctorque[b, a] = 0.0
+        if select[b]:
+            dmax = max(dmax, d)
+        f = 0.5 * dt / inertia
+        rotate_by_half_angle(quat, b, f * angmom[b, 0], f * angmom[b, 1], f * angmom[b, 2])
+    moved = dmax > lim
+    if others.shape[0]:
+        _close_step(dt, dim, pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia,
+                    inv_mass, force, torque, cforce, ctorque, fext, text, others)
+        moved |= _open_step(dt, dim, lim, pos, vel, quat, angmom, omega, principal, motion, axis,
+                            axis_inertia, inv_mass, force, torque, cforce, ctorque, ref_pos,
+                            select, others)
+    return moved
+
+
+@numba.njit(cache=True)
 def substeps(nsteps, dt, dim, search, skin, bodies, loads, lists, walls, par, counts):
-    """``nsteps`` kick-drift-force-kick steps (eq. 6 with the contacts of eqs. 8-9).
-    counts = [touching contacts, pair arrays too small (-needed), rebuilds].  Returns
-    the steps completed; stops early (after the drift of the next step) if the pair
-    arrays must grow: counts[1] < 0."""
+    """``nsteps`` kick-drift-force-kick steps (eq. 6 with the contacts of eqs. 8-9), the
+    closing kick of one step and the opening kick and drift of the next fused into one
+    pass (:func:`_body_pass`).  counts = [touching contacts, pair arrays too small
+    (-needed), rebuilds].  Returns the steps completed; stops early (after the drift of
+    the next step) if the pair arrays must grow: counts[1] < 0."""
     (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
      radius, is_round, force, torque) = bodies
     cforce, ctorque, fext, text = loads
     select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos = lists
     wall_p, wall_n, near, whist = walls
+    lim = (0.5 * skin) ** 2     # as needs_rebuild
+    if nsteps <= 0:
+        return 0
+    sphere, others = _sphere_bodies(motion, principal, dim)
+    every = np.arange(pos.shape[0])
+    moved = _open_step(dt, dim, lim, pos, vel, quat, angmom, omega, principal, motion, axis,
+                       axis_inertia, inv_mass, force, torque, cforce, ctorque, ref_pos, select,
+                       every)
     for s in range(nsteps):
-        kick(vel, angmom, force, torque, inv_mass, motion, axis, dim, 0.5 * dt)
-        drift(pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, dim, dt)
-        update_omega(quat, angmom, omega, principal, motion, axis, axis_inertia, dim)
-        if search and needs_rebuild(pos, ref_pos, select, skin):
+        if search and moved:
             m = rebuild_lists(pos, radius, skin, lists, walls)
             counts[2] += 1
             if m < 0:
@@ -99,14 +209,16 @@ def substeps(nsteps, dt, dim, search, skin, bodies, loads, lists, walls, par, co
                 return s
         c = 0
         if search:
-            c = _round_contact_forces(pos, vel, omega, radius, mass, inv_mass, is_round, cforce,
-                                      ctorque, pair_i, pair_j, hist, npairs, wall_p, wall_n,
-                                      near, whist, par, dt)
-        for b in range(pos.shape[0]):
-            for a in range(3):
-                force[b, a] = cforce[b, a] + fext[b, a]
-                torque[b, a] = ctorque[b, a] + text[b, a]
-        kick(vel, angmom, force, torque, inv_mass, motion, axis, dim, 0.5 * dt)
-        update_omega(quat, angmom, omega, principal, motion, axis, axis_inertia, dim)
+            c = pair_forces(pair_i, pair_j, hist, npairs[0], pos, vel, omega, radius, inv_mass,
+                            is_round, cforce, ctorque, par, dt)
+            c += plane_wall_forces(wall_p, wall_n, near, npairs[1], whist, pos, vel, omega,
+                                   radius, mass, inv_mass, is_round, cforce, ctorque, par, dt)
         counts[0] = c
+        if s < nsteps - 1:
+            moved = _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega,
+                               principal, motion, axis, axis_inertia, inv_mass, force, torque,
+                               cforce, ctorque, fext, text, ref_pos, select)
+        else:
+            _close_step(dt, dim, pos, vel, quat, angmom, omega, principal, motion, axis,
+                        axis_inertia, inv_mass, force, torque, cforce, ctorque, fext, text, every)
     return nsteps

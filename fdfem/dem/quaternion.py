@@ -12,8 +12,8 @@ import numba
 import numpy as np
 
 __all__ = ["quat_multiply", "quat_to_matrix", "matrix_to_quat", "axis_angle_quat",
-           "rotate_about_body_axis", "rotate_about_world_axis", "rotate_to_body",
-           "rotate_to_world"]
+           "rotate_about_body_axis", "rotate_about_world_axis", "rotate_by_half_angle",
+           "rotate_to_body", "rotate_to_world"]
 
 
 # --- numpy (set-up and output) -------------------------------------------------------
@@ -86,6 +86,28 @@ def rotate_about_world_axis(q, b, ax, ay, az, angle):
     """q[b] <- exp(angle/2 a) q[b]: rotate body b by ``angle`` about the world axis a (unit)."""
     c, s = math.cos(0.5 * angle), math.sin(0.5 * angle)
     pw, px, py, pz = c, s * ax, s * ay, s * az
+    w, x, y, z = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
+    q[b, 0] = pw * w - px * x - py * y - pz * z
+    q[b, 1] = pw * x + px * w + py * z - pz * y
+    q[b, 2] = pw * y - px * z + py * w + pz * x
+    q[b, 3] = pw * z + px * y - py * x + pz * w
+
+
+@numba.njit(cache=True, inline="always")
+def rotate_by_half_angle(q, b, ux, uy, uz):
+    """q[b] <- exp(u) q[b], u = (angle/2) a: rotate body b by |2u| about the world axis
+    u/|u|.  For |u|^2 < 1e-5 (a DEM step's turn) cos|u| and sin|u|/|u| are their Taylor
+    series to |u|^4 (the next terms < 1.4e-18, below round-off): no sqrt, no
+    trigonometry."""
+    u2 = ux * ux + uy * uy + uz * uz
+    if u2 < 1e-5:
+        c = 1.0 - u2 * (0.5 - u2 * (1.0 / 24.0))
+        sinc = 1.0 - u2 * (1.0 / 6.0 - u2 * (1.0 / 120.0))
+    else:
+        un = math.sqrt(u2)
+        c = math.cos(un)
+        sinc = math.sin(un) / un
+    pw, px, py, pz = c, sinc * ux, sinc * uy, sinc * uz
     w, x, y, z = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
     q[b, 0] = pw * w - px * x - py * y - pz * z
     q[b, 1] = pw * x + px * w + py * z - pz * y
