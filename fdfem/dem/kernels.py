@@ -10,9 +10,11 @@ step); the layouts, built by ``DemSystem``:
   :class:`fdfem.dem.rigid.RigidBodies`, force/torque the totals of the step;
 - ``loads`` = (cforce, ctorque, fext, text): contact force/torque and the constant
   external ones (gravity, hydrodynamic);
-- ``lists`` = (select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos): the
-  Verlet list with its contact histories, npairs = [pairs, (body, plane) entries of the
-  near list], the scratch arrays of a rebuild and the positions at the last rebuild;
+- ``lists`` = (select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own):
+  the Verlet list with its contact histories, npairs = [pairs, (body, plane) entries of
+  the near list], the scratch arrays of a rebuild, the positions at the last rebuild
+  and own = [lo, hi): the bodies whose pairs (i = lo..hi-1 < j) and wall contacts this
+  rank computes (all bodies serially);
 - ``walls`` = (wall_p, wall_n, near, whist): the planes, their near list and histories.
 """
 from __future__ import annotations
@@ -26,7 +28,8 @@ from fdfem.dem.pairs import build_pairs, merge_history
 from fdfem.dem.quaternion import rotate_by_half_angle
 from fdfem.dem.walls import near_planes, plane_wall_forces
 
-__all__ = ["rebuild_lists", "contact_forces", "substeps"]
+__all__ = ["rebuild_lists", "contact_forces", "substeps", "sphere_bodies", "open_substep",
+           "contact_substep", "next_substep"]
 
 
 @numba.njit(cache=True)
@@ -34,9 +37,9 @@ def rebuild_lists(pos, radius, skin, lists, walls):
     """New Verlet list with carried-over history, and the near list of the planes;
     returns the new pair count, or -count if the pair arrays are too small (nothing
     changed then)."""
-    select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos = lists
+    select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
     wall_p, wall_n, near, whist = walls
-    m = build_pairs(pos, radius, select, skin, tmp_i, tmp_j)
+    m = build_pairs(pos, radius, select, skin, tmp_i, tmp_j, own[0], own[1])
     if m > tmp_i.shape[0]:
         return -m
     merge_history(pair_i, pair_j, hist, npairs[0], tmp_i, tmp_j, tmp_h, m)
@@ -44,7 +47,7 @@ def rebuild_lists(pos, radius, skin, lists, walls):
     pair_j[:m] = tmp_j[:m]
     hist[:m] = tmp_h[:m]
     npairs[0] = m
-    npairs[1] = near_planes(pos, radius, wall_p, wall_n, skin, near)
+    npairs[1] = near_planes(pos, radius, wall_p, wall_n, skin, near, own[0], own[1])
     ref_pos[:] = pos
     return m
 
@@ -71,21 +74,11 @@ def contact_forces(bodies, loads, lists, walls, par, dt):
     (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
      radius, is_round, force, torque) = bodies
     cforce, ctorque, fext, text = loads
-    select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos = lists
+    select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
     wall_p, wall_n, near, whist = walls
     return _round_contact_forces(pos, vel, omega, radius, mass, inv_mass, is_round, cforce,
                                  ctorque, pair_i, pair_j, hist, npairs, wall_p, wall_n, near,
                                  whist, par, dt)
-
-
-@numba.njit(cache=True)
-def _sphere_bodies(motion, principal, dim):
-    """Mask of the bodies the fused pass advances inline (free, 3D, isotropic: w = L/I)
-    and the indices of the others (the general per-body kernels)."""
-    sphere = (motion == FREE) & (principal[:, 0] == principal[:, 1]) & (principal[:, 1] == principal[:, 2])
-    if dim != 3:
-        sphere[:] = False
-    return sphere, np.flatnonzero(~sphere)
 
 
 @numba.njit(cache=True)
@@ -122,10 +115,11 @@ def _open_step(dt, dim, lim, pos, vel, quat, angmom, omega, principal, motion, a
 
 
 @numba.njit(cache=True)
-def _sphere_bodies(motion, principal, dim):
+def sphere_bodies(motion, principal, dim):
     """Mask of the bodies the fused pass advances inline (free, 3D, isotropic: w = L/I)
     and the indices of the others (the general per-body kernels)."""
-    sphere = (motion == FREE) & (principal[:, 0] == principal[:, 1]) & (principal[:, 1] == principal[:, 2])
+    sphere = ((motion == FREE) & (principal[:, 0] == principal[:, 1])
+              & (principal[:, 1] == principal[:, 2]))
     if dim != 3:
         sphere[:] = False
     return sphere, np.flatnonzero(~sphere)
@@ -190,12 +184,12 @@ def substeps(nsteps, dt, dim, search, skin, bodies, loads, lists, walls, par, co
     (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
      radius, is_round, force, torque) = bodies
     cforce, ctorque, fext, text = loads
-    select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos = lists
+    select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
     wall_p, wall_n, near, whist = walls
     lim = (0.5 * skin) ** 2     # as needs_rebuild
     if nsteps <= 0:
         return 0
-    sphere, others = _sphere_bodies(motion, principal, dim)
+    sphere, others = sphere_bodies(motion, principal, dim)
     every = np.arange(pos.shape[0])
     moved = _open_step(dt, dim, lim, pos, vel, quat, angmom, omega, principal, motion, axis,
                        axis_inertia, inv_mass, force, torque, cforce, ctorque, ref_pos, select,
@@ -222,3 +216,62 @@ def substeps(nsteps, dt, dim, search, skin, bodies, loads, lists, walls, par, co
             _close_step(dt, dim, pos, vel, quat, angmom, omega, principal, motion, axis,
                         axis_inertia, inv_mass, force, torque, cforce, ctorque, fext, text, every)
     return nsteps
+
+
+# --- the sub-cycle split across ranks: one numba call per half, a reduction between ------
+@numba.njit(cache=True)
+def open_substep(dt, dim, skin, bodies, loads, lists, idx):
+    """The opening kick(dt/2) and drift of a sub-cycle's first step (bodies ``idx``);
+    True if one of them has moved by half the skin since the list was built."""
+    (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
+     radius, is_round, force, torque) = bodies
+    cforce, ctorque, fext, text = loads
+    select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
+    return _open_step(dt, dim, (0.5 * skin) ** 2, pos, vel, quat, angmom, omega, principal,
+                      motion, axis, axis_inertia, inv_mass, force, torque, cforce, ctorque,
+                      ref_pos, select, idx)
+
+
+@numba.njit(cache=True)
+def contact_substep(moved, dt, search, skin, bodies, loads, lists, walls, par, counts):
+    """This rank's share of a step's contacts (its pairs and wall contacts, ``own``) into
+    cforce/ctorque, after a rebuild of its lists if ``moved``.  False if the pair arrays
+    must grow first (counts[1] = -needed; nothing changed)."""
+    (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
+     radius, is_round, force, torque) = bodies
+    cforce, ctorque, fext, text = loads
+    select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
+    wall_p, wall_n, near, whist = walls
+    if search and moved:
+        m = rebuild_lists(pos, radius, skin, lists, walls)
+        counts[2] += 1
+        if m < 0:
+            counts[1] = m
+            return False
+    c = 0
+    if search:
+        c = pair_forces(pair_i, pair_j, hist, npairs[0], pos, vel, omega, radius, inv_mass,
+                        is_round, cforce, ctorque, par, dt)
+        c += plane_wall_forces(wall_p, wall_n, near, npairs[1], whist, pos, vel, omega, radius,
+                               mass, inv_mass, is_round, cforce, ctorque, par, dt)
+    counts[0] = c
+    return True
+
+
+@numba.njit(cache=True)
+def next_substep(last, dt, dim, skin, sphere, others, bodies, loads, lists, idx):
+    """With the step's summed contact loads: its closing kick, and unless ``last`` the
+    opening kick and drift of the next (:func:`_body_pass`), of the bodies ``idx`` (=
+    the ``sphere`` mask and ``others``); True if one of them has moved by half the skin
+    since the list was built."""
+    (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
+     radius, is_round, force, torque) = bodies
+    cforce, ctorque, fext, text = loads
+    select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
+    if last:
+        _close_step(dt, dim, pos, vel, quat, angmom, omega, principal, motion, axis,
+                    axis_inertia, inv_mass, force, torque, cforce, ctorque, fext, text, idx)
+        return False
+    return _body_pass(dt, dim, (0.5 * skin) ** 2, sphere, others, pos, vel, quat, angmom, omega,
+                      principal, motion, axis, axis_inertia, inv_mass, force, torque, cforce,
+                      ctorque, fext, text, ref_pos, select)

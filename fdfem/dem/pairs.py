@@ -14,10 +14,12 @@ __all__ = ["build_pairs", "merge_history", "needs_rebuild"]
 
 
 @numba.njit(cache=True)
-def build_pairs(pos, radius, select, skin, pair_i, pair_j):
+def build_pairs(pos, radius, select, skin, pair_i, pair_j, first=0, stop=-1):
     """Verlet list of selected bodies i < j with |x_i - x_j| < R_i + R_j + skin, sorted
-    by (i, j), via a cell list.  Returns the number of pairs; if it exceeds the arrays'
-    length nothing beyond it is written and the caller must grow them and call again."""
+    by (i, j), via a cell list; only the pairs with a body in [first, stop) (stop < 0:
+    every pair), the share of one rank.  Returns the number of pairs; if it exceeds the
+    arrays' length nothing beyond it is written and the caller must grow them and call
+    again."""
     n = pos.shape[0]
     cap = pair_i.shape[0]
     rmax = 0.0
@@ -62,7 +64,8 @@ def build_pairs(pos, radius, select, skin, pair_i, pair_j):
             order[fill[cid[b]]] = b
             fill[cid[b]] += 1
     count = 0
-    for i in range(n):
+    stop = n if stop < 0 else stop
+    for i in range(stop):
         if not select[i]:
             continue
         c = cid[i]
@@ -85,7 +88,7 @@ def build_pairs(pos, radius, select, skin, pair_i, pair_j):
                     cc = (x * dims[1] + y) * dims[2] + z
                     for k in range(head[cc], head[cc + 1]):
                         j = order[k]
-                        if j <= i:
+                        if j <= i or (i < first and (j < first or j >= stop)):
                             continue
                         r = radius[i] + radius[j] + skin
                         d0 = pos[j, 0] - pos[i, 0]

@@ -13,9 +13,16 @@ Two paths: if every body is a sphere/disk, walls are planes and nothing is
 prescribed, a whole sub-cycle is one numba call (:func:`fdfem.dem.kernels.substeps`,
 the 8000-sphere DEM path); else each sub-step runs from Python with the same kernels
 plus the sampled narrow phase of general shapes and curved walls
-(:mod:`fdfem.dem.narrow_phase`).  Serial code: every rank of an MPI run holds and
-advances all bodies identically (the coupling sums the hydrodynamic forces over
-ranks before calling ``advance``).
+(:mod:`fdfem.dem.narrow_phase`).
+
+Ranks: between calls of ``advance`` every rank of an MPI run holds all bodies in the
+same state (the coupling sums the hydrodynamic forces over ranks before calling it).
+Given a communicator of more than one rank, the fused path splits the sub-cycle: each
+rank computes the contacts of its range of bodies and integrates those, with ghost
+bodies exchanged per step, and all bodies are gathered at the end
+(:mod:`fdfem.dem.split`).  ``state()`` gathers the contacts of all ranks (a checkpoint
+holds the serial lists), ``load_state`` keeps a rank's own.  Elsewhere (the Python
+path) every rank computes everything.
 """
 from __future__ import annotations
 
@@ -26,10 +33,12 @@ import numpy as np
 
 from fdfem.dem.contact_law import HIST, ContactModel
 from fdfem.dem.integrator import FREE
-from fdfem.dem.kernels import contact_forces, rebuild_lists, substeps
+from fdfem.dem.kernels import (contact_forces, contact_substep, next_substep, open_substep,
+                               rebuild_lists, sphere_bodies, substeps)
 from fdfem.dem.narrow_phase import curved_wall_forces, shaped_forces
 from fdfem.dem.pairs import needs_rebuild
 from fdfem.dem.rigid import RigidBodies, assign_array, pad3
+from fdfem.dem.split import GhostExchange
 from fdfem.dem.walls import PlaneWall
 from fdfem.scene.config import ConfigError
 
@@ -63,7 +72,7 @@ class DemSystem:
     def __init__(self, bodies: RigidBodies, contact_model: ContactModel,
                  walls: Sequence[Any] = (), gravity: Sequence[float] = (0.0, 0.0, 0.0),
                  dt: Optional[float] = None, t_end: Optional[float] = None,
-                 skin: Optional[float] = None) -> None:
+                 skin: Optional[float] = None, comm: Any = None) -> None:
         self.bodies = b = bodies
         self.model = contact_model
         self.gravity = np.zeros(3)
@@ -113,17 +122,23 @@ class DemSystem:
         self.curved_hist = np.zeros((len(self.curved_walls), n, HIST))
         self.point_hist: dict[tuple, np.ndarray] = {}
         self.ref_pos = b.position.copy()
-        self.cforce = np.zeros((n, 3))
-        self.ctorque = np.zeros((n, 3))
+        self._contact_loads = np.zeros((2, n, 3))   # one buffer for the reduction over ranks
+        self.cforce = self._contact_loads[0]
+        self.ctorque = self._contact_loads[1]
         self.fext = np.zeros((n, 3))
         self.text = np.zeros((n, 3))
         self.counts = np.zeros(3, np.int64)
         self.fast = bool(b.round.all() and not self.curved_walls and not b.has_prescribed)
+        self.comm = comm if comm is not None and comm.size > 1 and self.fast and self.search else None
+        self.split = GhostExchange(self.comm, n) if self.comm else None
+        self.own = self.split.own if self.split else np.array([0, n], np.int64)
         self._shaped = np.flatnonzero(~b.round)
         self._shaped_pairs = np.zeros(0, np.int64)   # Verlet-list rows with a shaped body
         if self.search:
             self._rebuild()
             self._check_initial_overlaps()
+        if self.split:
+            self.split.set_ghosts(self.pair_i[:self.npairs[0]], self.pair_j[:self.npairs[0]])
         self._set_external(None, None)
         self._prime_forces()
         self._totals()
@@ -153,15 +168,21 @@ class DemSystem:
         return min(self.model.contact_duration(m, r) for m, r in cands)
 
     def _check_initial_overlaps(self) -> None:
+        """ConfigError on the first pair of round bodies that overlap (on every rank)."""
         b = self.bodies
+        found = ""
         for p in range(self.npairs[0]):
             i, j = self.pair_i[p], self.pair_j[p]
             if not (b.round[i] and b.round[j]):
                 continue
             gap = np.linalg.norm(b.position[j] - b.position[i]) - b.radius[i] - b.radius[j]
             if gap < -1e-12 * (b.radius[i] + b.radius[j]):
-                raise ConfigError(f"bodies '{b.names[i]}' and '{b.names[j]}' overlap at the "
-                                  f"start by {-gap:.3g} m")
+                found = f"bodies '{b.names[i]}' and '{b.names[j]}' overlap at the start by {-gap:.3g} m"
+                break
+        if self.comm:
+            found = next((f for f in self.comm.allgather(found) if f), "")
+        if found:
+            raise ConfigError(found)
 
     def _rebuild(self) -> None:
         b = self.bodies
@@ -217,6 +238,8 @@ class DemSystem:
             return 0
         c = contact_forces(self._body_arrays(), self._loads(), self._lists(), self._walls(),
                            self.par, self.dt)
+        if self.comm:
+            c = self._sum_over_ranks(c)
         if self.curved_walls:
             c += curved_wall_forces(b, self.curved_walls, self.curved_near, self.curved_hist,
                                     self.cforce, self.ctorque, self.par, self.dt)
@@ -228,6 +251,25 @@ class DemSystem:
         return int(c)
 
     # -- kernel arguments (see fdfem.dem.kernels) ------------------------------------------
+    def _sum_over_ranks(self, count: int) -> int:
+        """The contact loads of every body from its owner (whose are complete: it
+        computes every contact of its bodies); the number of touching contacts."""
+        from mpi4py import MPI
+        lo, hi = self.own
+        self._contact_loads[:, :lo] = 0.0
+        self._contact_loads[:, hi:] = 0.0
+        self.comm.Allreduce(MPI.IN_PLACE, self._contact_loads)
+        return self._touching()
+
+    def _touching(self) -> int:
+        """Touching contacts over all ranks (a pair counted by the rank of its i), from
+        the overlaps the last force evaluation stored in the histories."""
+        lo, hi = self.own
+        m, k = int(self.npairs[0]), int(self.npairs[1])
+        pairs = np.count_nonzero((self.hist[:m, 0] > 0.0) & (self.pair_i[:m] >= lo))
+        walls = np.count_nonzero(self.whist[self.near[:k], 0] > 0.0)
+        return int(self.comm.allreduce(int(pairs + walls)))
+
     def _body_arrays(self) -> tuple:
         b = self.bodies
         return (b.position, b.velocity, b.quat, b.angmom, b.omega, b.principal, b.motion, b.axis,
@@ -239,7 +281,7 @@ class DemSystem:
     def _lists(self) -> tuple:
         ti, tj, th = self._tmp
         return (self.select, self.pair_i, self.pair_j, self.hist, self.npairs, ti, tj, th,
-                self.ref_pos)
+                self.ref_pos, self.own)
 
     def _walls(self) -> tuple:
         return (self.wall_p, self.wall_n, self.near, self.whist)
@@ -255,7 +297,9 @@ class DemSystem:
         h = dt_fluid / n
         self._set_external(external_force, external_torque)
         self._totals()
-        if self.fast:
+        if self.comm:
+            self._advance_split(n, h)
+        elif self.fast:
             self._advance_fast(n, h)
         else:
             t0 = self.time
@@ -286,6 +330,36 @@ class DemSystem:
         self.rebuilds += int(self.counts[2])
         self.counts[2] = 0
 
+    def _advance_split(self, n: int, h: float) -> None:
+        """:meth:`_advance_fast` split across ranks (:mod:`fdfem.dem.split`): per step the
+        ghosts' states in, the contacts of this rank's bodies (numba), its bodies closed
+        and opened (numba); every body gathered at the end."""
+        b, x = self.bodies, self.split
+        bodies, loads, walls = self._body_arrays(), self._loads(), self._walls()
+        lists = self._lists()
+        idx = np.arange(x.lo, x.hi)
+        sphere, others = sphere_bodies(b.motion, b.principal, b.dim)
+        sphere[:x.lo] = False
+        sphere[x.hi:] = False
+        others = others[(others >= x.lo) & (others < x.hi)]
+        self._contact_loads[:, :x.lo] = 0.0         # others' rows: only ghost loads add up here
+        self._contact_loads[:, x.hi:] = 0.0
+        moved = open_substep(h, b.dim, self.skin, bodies, loads, lists, idx)
+        for s in range(n):
+            if x.ghost_states(b.position, b.velocity, b.omega, moved):
+                x.gather_positions(b.position)
+                self._rebuild()
+                lists = self._lists()
+                x.set_ghosts(self.pair_i[:self.npairs[0]], self.pair_j[:self.npairs[0]])
+                x.ghost_states(b.position, b.velocity, b.omega, False)
+            contact_substep(False, h, self.search, self.skin, bodies, loads, lists, walls,
+                            self.par, self.counts)
+            self._contact_loads[:, x.ghosts] = 0.0   # the owner has the full loads
+            moved = next_substep(s == n - 1, h, b.dim, self.skin, sphere, others, bodies, loads,
+                                 lists, idx)
+        x.gather_state(b, (self.cforce, self.ctorque))
+        self.num_contacts = self._touching()
+
     def _step_python(self, h: float) -> None:
         b = self.bodies
         b.kick(0.5 * h)
@@ -302,23 +376,66 @@ class DemSystem:
 
     def state(self) -> dict[str, Any]:
         """What a checkpoint saves (the same on every rank): the pair list and every
-        contact history, the near lists, the loads of the current step and the counters.
-        The bodies are saved by their own :meth:`RigidBodies.state`.  (The point-contact
-        histories of shaped bodies are not part of it, as before the state protocol.)"""
+        contact history, the near lists, the loads of the current step and the counters
+        (contacts split across ranks: gathered, as the serial lists).  The bodies are
+        saved by their own :meth:`RigidBodies.state`.  (The point-contact histories of
+        shaped bodies are not part of it, as before the state protocol.)"""
         out: dict[str, Any] = {name: getattr(self, name).copy() for name in self._state_arrays()}
         out.update({name: kind(getattr(self, name)) for name, kind in STATE_SCALARS.items()})
+        if self.comm:
+            out.update(self._gathered_contacts())
+        return out
+
+    def _gathered_contacts(self) -> dict[str, np.ndarray]:
+        """The contact lists of all ranks as one: each rank's pairs with i in its range
+        (in rank order: (i, j)-sorted, the serial list) and wall contacts."""
+        m, k = int(self.npairs[0]), int(self.npairs[1])
+        mine = self.pair_i[:m] >= self.own[0]
+        parts = self.comm.allgather((self.pair_i[:m][mine], self.pair_j[:m][mine],
+                                     self.hist[:m][mine], self.near[:k]))
+        pair_i, pair_j, hist, near = (np.concatenate([p[a] for p in parts]) for a in range(4))
+        cap = len(pair_i) + 64
+        out = {"pair_i": np.zeros(cap, np.int64), "pair_j": np.zeros(cap, np.int64),
+               "hist": np.zeros((cap, HIST)), "near": np.zeros_like(self.near),
+               "whist": np.zeros_like(self.whist),
+               "npairs": np.array([len(pair_i), len(near)], np.int64)}
+        out["pair_i"][:len(pair_i)], out["pair_j"][:len(pair_i)] = pair_i, pair_j
+        out["hist"][:len(pair_i)] = hist
+        out["near"][:len(near)] = near
+        self.comm.Allreduce(self.whist, out["whist"])   # rows of a rank's own bodies, 0 elsewhere
+        out["counts"] = self.counts.copy()
+        out["counts"][0] = self.num_contacts
         return out
 
     def load_state(self, state: Mapping[str, Any]) -> None:
         """Put a :meth:`state` back; the pair arrays may have grown in the saved run (then
-        new arrays, with scratch arrays of the same capacity)."""
+        new arrays, with scratch arrays of the same capacity).  Contacts split across
+        ranks: this rank keeps its own pairs and wall contacts."""
         for name in self._state_arrays():
             assign_array(self, name, state[name])
         for name, kind in STATE_SCALARS.items():
             setattr(self, name, kind(state[name]))
+        if self.comm:
+            self._keep_own_contacts()
+            self.split.set_ghosts(self.pair_i[:self.npairs[0]], self.pair_j[:self.npairs[0]])
         if self._tmp[0].shape[0] != self.pair_i.shape[0]:
             cap = self.pair_i.shape[0]
             self._tmp = (np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros((cap, HIST)))
+
+    def _keep_own_contacts(self) -> None:
+        lo, hi = self.own
+        m, k = int(self.npairs[0]), int(self.npairs[1])
+        keep = np.flatnonzero(((self.pair_i[:m] >= lo) & (self.pair_i[:m] < hi))
+                              | ((self.pair_j[:m] >= lo) & (self.pair_j[:m] < hi)))
+        self.pair_i[:len(keep)], self.pair_j[:len(keep)] = self.pair_i[keep], self.pair_j[keep]
+        self.hist[:len(keep)] = self.hist[keep]
+        nw = max(len(self.plane_walls), 1)
+        body = self.near[:k] // nw
+        near = self.near[:k][(body >= lo) & (body < hi)]
+        self.near[:len(near)] = near
+        self.npairs[:] = (len(keep), len(near))
+        rows = np.arange(len(self.whist)) // nw
+        self.whist[(rows < lo) | (rows >= hi)] = 0.0
 
     # -- diagnostics ---------------------------------------------------------------------
     def kinetic_energy(self) -> float:

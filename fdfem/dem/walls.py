@@ -99,13 +99,13 @@ def box_walls(lower: Sequence[float], upper: Sequence[float], dim: int = 3) -> l
 
 # --- plane walls in numba (broad and narrow phase) ---------------------------------
 @numba.njit(cache=True)
-def near_planes(pos, radius, wall_p, wall_n, skin, near):
+def near_planes(pos, radius, wall_p, wall_n, skin, near, first=0, stop=-1):
     """List of (body, plane) with the body's surface within ``skin`` of the plane (the
-    approximate wall distance kept between rebuilds, as the paper's Verlet-list idea):
-    near[k] = b * n_walls + w; returns the count."""
+    approximate wall distance kept between rebuilds, as the paper's Verlet-list idea),
+    bodies b in [first, stop) (stop < 0: all): near[k] = b * n_walls + w; returns the count."""
     nw = wall_p.shape[0]
     count = 0
-    for b in range(pos.shape[0]):
+    for b in range(first, pos.shape[0] if stop < 0 else stop):
         for w in range(nw):
             d = ((pos[b, 0] - wall_p[w, 0]) * wall_n[w, 0] + (pos[b, 1] - wall_p[w, 1]) * wall_n[w, 1]
                  + (pos[b, 2] - wall_p[w, 2]) * wall_n[w, 2])

@@ -3,7 +3,9 @@
 The scene's bodies (:func:`fdfem.dem.population.build_bodies`) in the box of
 ``dem.box`` (six plane walls, four in 2D) are advanced by a
 :class:`fdfem.dem.system.DemSystem` one outer step ``time.dt`` at a time (sub-cycled at
-the DEM step), in the loop every run shares (progress, checkpoints, clean stop).
+the DEM step), in the loop every run shares (progress, checkpoints, clean stop).  On
+several ranks the system splits its contacts across them (every rank still holds and
+advances every body: :mod:`fdfem.dem.system`).
 """
 from __future__ import annotations
 
@@ -32,9 +34,10 @@ log = get_logger(__name__)
 __all__ = ["DemSimulation"]
 
 
-def dem_system_of_scene(scene: Scene) -> DemSystem:
+def dem_system_of_scene(scene: Scene, comm: Any = None) -> DemSystem:
     """The bodies of a DEM-only scene, inside the walls of ``dem.box`` (checked), as a
-    DemSystem with the scene's contact law, gravity and DEM step."""
+    DemSystem with the scene's contact law, gravity and DEM step (the contacts split
+    across the ranks of ``comm``, if given)."""
     dim = scene_dimension(scene)
     bodies = build_bodies(scene, dim)
     walls = []
@@ -45,7 +48,8 @@ def dem_system_of_scene(scene: Scene) -> DemSystem:
         walls = box_walls(lower, upper, dim)
         _check_inside(bodies, lower, upper, dim)
     model = ContactModel.from_config(scene.contact)
-    return DemSystem(bodies, model, walls, scene.gravity, dt=scene.dem.dt, t_end=scene.time.t_end)
+    return DemSystem(bodies, model, walls, scene.gravity, dt=scene.dem.dt, t_end=scene.time.t_end,
+                     comm=comm)
 
 
 def _check_inside(bodies: RigidBodies, lower, upper, dim: int) -> None:
@@ -70,11 +74,12 @@ class DemSimulation(SteppedRun):
     rows: np.ndarray
 
     def __init__(self, scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> None:
-        if comm.size > 1:
-            log.warning("a DEM-only scene runs serially; ranks > 0 repeat the work of rank 0")
         t0 = time.perf_counter()
         self.scene, self.comm = scene, comm
-        self.system = dem_system_of_scene(scene)
+        self.system = dem_system_of_scene(scene, comm)
+        if comm.size > 1 and self.system.comm is None:
+            log.warning("these bodies/walls take the DEM's Python path: every rank repeats "
+                        "the whole computation")
         self.bodies = self.system.bodies
         log.info(f"DEM: {self.bodies.n} bodies ({self.bodies.dim}D), "
                  f"t_c = {self.system.contact_duration:.4g} s, dt = {self.system.dt:.4g} s, "

@@ -1,0 +1,69 @@
+"""The DEM sub-cycle split across ranks (fdfem.dem.split) against the serial one, in the
+dem-box scene shortened to the first contacts between lattice layers (pairs across the
+two ranks' index ranges).  Meaningful under ``mpirun -n 2``; serially the split is off
+and the comparison is the serial system with itself."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fdfem.scene.schema import load_scene
+from fdfem.simulation.dem_only import dem_system_of_scene
+
+SCENE = Path(__file__).parent.parent / "demos" / "dem-box.toml"
+# 256 spheres in the bottom layer, 44 above them: the upper ones (indices 256-299, rank 1
+# of 2) land on the lower ones (0-43, rank 0): 44 such contacts at 31 ms
+SETS = ["bodies.count=300", "time.t_end=0.04", "time.dt=0.001"]
+STEPS = 31
+
+
+def _systems():
+    comm = MPI.COMM_WORLD
+    scene = load_scene(SCENE, SETS)
+    split, serial = dem_system_of_scene(scene, comm), dem_system_of_scene(scene)
+    assert (split.comm is not None) == (comm.size > 1)
+    for _ in range(STEPS):
+        split.advance(1e-3)
+        serial.advance(1e-3)
+    return comm, split, serial
+
+
+def test_split_equals_serial_and_ranks_agree():
+    comm, split, serial = _systems()
+    b, s = split.bodies, serial.bodies
+    assert serial.num_contacts > 100                  # layers and floor in contact
+    # the same to round-off (summation order of a body's contact loads)
+    for name in ("position", "velocity", "angmom", "omega", "quat", "force", "torque"):
+        np.testing.assert_allclose(getattr(b, name), getattr(s, name), rtol=0,
+                                   atol=1e-12 * np.abs(getattr(s, name)).max(), err_msg=name)
+    assert split.kinetic_energy() == pytest.approx(serial.kinetic_energy(), rel=1e-12)
+    assert split.num_contacts == serial.num_contacts
+    assert split.rebuilds == serial.rebuilds
+    # every rank holds the same state, bit for bit
+    mine = np.concatenate([b.position.ravel(), b.velocity.ravel(), b.angmom.ravel(),
+                           b.quat.ravel(), split.cforce.ravel()])
+    for other in comm.allgather(mine):
+        assert np.array_equal(other, mine)
+
+
+def test_split_state_is_the_serial_one():
+    """state() gathers the contact lists of the ranks into the serial lists; load_state
+    into a fresh split system gives the same next steps."""
+    comm, split, serial = _systems()
+    a, b = split.state(), serial.state()
+    m = int(b["npairs"][0])
+    assert int(a["npairs"][0]) == m and int(a["npairs"][1]) == int(b["npairs"][1])
+    assert np.array_equal(a["pair_i"][:m], b["pair_i"][:m])
+    assert np.array_equal(a["pair_j"][:m], b["pair_j"][:m])
+    np.testing.assert_allclose(a["hist"][:m], b["hist"][:m], rtol=1e-12, atol=1e-20)
+    np.testing.assert_allclose(a["whist"], b["whist"], rtol=1e-12, atol=1e-20)
+    fresh = dem_system_of_scene(load_scene(SCENE, SETS), comm)
+    fresh.bodies.load_state(split.bodies.state())
+    fresh.load_state(a)
+    for _ in range(3):
+        fresh.advance(1e-3)
+        split.advance(1e-3)
+    np.testing.assert_array_equal(fresh.bodies.position, split.bodies.position)
+    np.testing.assert_array_equal(fresh.bodies.velocity, split.bodies.velocity)
+    assert fresh.num_contacts == split.num_contacts
