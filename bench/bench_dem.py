@@ -40,8 +40,10 @@ from typing import Any, Sequence
 HERE = Path(__file__).resolve().parent
 SCENE = HERE.parent / "demos" / "dem-box.toml"
 LARGE = 8000          # above this N the box is doubled in every direction
+# both codes' MPI runs: a rank waiting for a message yields its core (on a shared
+# machine a busy-polling rank takes the time slice its partner needs)
 MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
-           "OMPI_MCA_rmaps_base_oversubscribe": "1"}
+           "OMPI_MCA_rmaps_base_oversubscribe": "1", "OMPI_MCA_mpi_yield_when_idle": "1"}
 
 
 def scene_sets(count: int, t_end: float, substeps: int) -> list[str]:
@@ -213,6 +215,67 @@ def run_liggghts(exe: str, count: int, t_end: float, substeps: int, ranks: int) 
             "load_before": load0, "load_after": os.getloadavg()[0]}
 
 
+# --- profile ----------------------------------------------------------------------------
+def profile(count: int, t_settle: float, substeps: int, calls: int = 100) -> None:
+    """Where a DEM step's time goes at ``count`` spheres after ``t_settle`` s of settling:
+    each kernel of the fused sub-step timed alone (best of 5 batches of ``calls``), and
+    the whole sub-step, in ns per body and step."""
+    import numpy as np
+
+    from fdfem.dem import kernels
+    from fdfem.dem.narrow_phase import pair_forces
+    from fdfem.dem.walls import plane_wall_forces
+    from fdfem.scene.schema import load_scene
+    from fdfem.simulation.dem_only import dem_system_of_scene
+
+    s = dem_system_of_scene(load_scene(SCENE, scene_sets(count, 1.0, substeps)))
+    while s.time < t_settle - 1e-12:
+        s.advance(1e-3)
+    b, h = s.bodies, s.dt
+    bodies, loads, lists, walls = s._body_arrays(), s._loads(), s._lists(), s._walls()
+    sphere, others = kernels.sphere_bodies(b.motion, b.principal, b.dim)
+    lim = (0.5 * s.skin) ** 2
+
+    def best(f) -> float:
+        f()
+        out = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                f()
+            out.append((time.perf_counter() - t0) / calls)
+        return min(out) / count * 1e9
+
+    counts = np.zeros(3, np.int64)
+    parts = {
+        "body pass (kicks, drift, turn, rebuild test)": best(lambda: kernels._body_pass(
+            0.0, 3, lim, sphere, others, b.position, b.velocity, b.quat, b.angmom, b.omega,
+            b.principal, b.motion, b.axis, b.axis_inertia, b.inv_mass, b.force, b.torque,
+            s.cforce, s.ctorque, s.fext, s.text, s.ref_pos, s.select)),
+        "pair forces": best(lambda: pair_forces(
+            s.pair_i, s.pair_j, s.hist, s.npairs[0], b.position, b.velocity, b.omega, b.radius,
+            b.inv_mass, b.round, s.cforce, s.ctorque, s.par, h)),
+        "wall forces": best(lambda: plane_wall_forces(
+            s.wall_p, s.wall_n, s.near, s.npairs[1], s.whist, b.position, b.velocity, b.omega,
+            b.radius, b.mass, b.inv_mass, b.round, s.cforce, s.ctorque, s.par, h)),
+    }
+    rebuild = best(lambda: kernels.rebuild_lists(b.position, b.radius, s.skin, lists, walls))
+    steps = 500
+    kernels.substeps(1, h, 3, True, s.skin, bodies, loads, lists, walls, s.par, counts)
+    counts[:] = 0
+    t0 = time.perf_counter()
+    kernels.substeps(steps, h, 3, True, s.skin, bodies, loads, lists, walls, s.par, counts)
+    total = (time.perf_counter() - t0) / steps / count * 1e9
+    parts["rebuilds (amortised)"] = rebuild * counts[2] / steps
+    print(f"N = {count}, t = {s.time:.3g} s: {s.npairs[0]} pairs, {s.num_contacts} touching, "
+          f"{s.npairs[1]} wall entries; {counts[2]} rebuilds in {steps} steps; "
+          f"load {os.getloadavg()[0]:.2f}")
+    print(f"{'part':48s} ns/body-step   share")
+    for name, v in parts.items():
+        print(f"{name:48s} {v:10.1f}   {100 * v / total:5.1f} %")
+    print(f"{'fused sub-step (substeps kernel)':48s} {total:10.1f}   100.0 %")
+
+
 # --- table ------------------------------------------------------------------------------
 def table_row(n: int, ranks: int, t_end: float, rep: int, f: dict, p: dict | None) -> dict:
     row = {"N": n, "ranks": ranks, "repeat": rep, "t_end_s": t_end,
@@ -249,6 +312,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--substeps", type=int, default=50, help="DEM step = t_c / substeps")
     p.add_argument("--repeat", type=int, default=1, help="pairs of runs per (N, ranks)")
     p.add_argument("--no-peer", action="store_true", help="fdfem only")
+    p.add_argument("--profile", type=float, default=None, metavar="T_SETTLE",
+                   help="profile the kernels at each N after T_SETTLE s of settling, then exit")
     p.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--liggghts-case", default=None, help=argparse.SUPPRESS)
     p.add_argument("--out", default=str(HERE / "out" / "dem.csv"))
@@ -260,6 +325,10 @@ def main(argv: list[str] | None = None) -> int:
         q = run_one(a.one, a.t_end, a.substeps)
         if q is not None:
             print(json.dumps(q), flush=True)
+        return 0
+    if a.profile is not None:
+        for n in a.counts:
+            profile(n, a.profile, a.substeps)
         return 0
     exe = None if a.no_peer else liggghts_executable()
     if exe is None and not a.no_peer:

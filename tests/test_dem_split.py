@@ -21,7 +21,8 @@ STEPS = 31
 def _systems():
     comm = MPI.COMM_WORLD
     scene = load_scene(SCENE, SETS)
-    split, serial = dem_system_of_scene(scene, comm), dem_system_of_scene(scene)
+    split = dem_system_of_scene(scene, comm, split_min_bodies=0)
+    serial = dem_system_of_scene(scene)
     assert (split.comm is not None) == (comm.size > 1)
     for _ in range(STEPS):
         split.advance(1e-3)
@@ -58,7 +59,7 @@ def test_split_state_is_the_serial_one():
     assert np.array_equal(a["pair_j"][:m], b["pair_j"][:m])
     np.testing.assert_allclose(a["hist"][:m], b["hist"][:m], rtol=1e-12, atol=1e-20)
     np.testing.assert_allclose(a["whist"], b["whist"], rtol=1e-12, atol=1e-20)
-    fresh = dem_system_of_scene(load_scene(SCENE, SETS), comm)
+    fresh = dem_system_of_scene(load_scene(SCENE, SETS), comm, split_min_bodies=0)
     fresh.bodies.load_state(split.bodies.state())
     fresh.load_state(a)
     for _ in range(3):

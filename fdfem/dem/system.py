@@ -17,7 +17,8 @@ plus the sampled narrow phase of general shapes and curved walls
 
 Ranks: between calls of ``advance`` every rank of an MPI run holds all bodies in the
 same state (the coupling sums the hydrodynamic forces over ranks before calling it).
-Given a communicator of more than one rank, the fused path splits the sub-cycle: each
+Given a communicator of more than one rank (and SPLIT_MIN_BODIES bodies per rank), the
+fused path splits the sub-cycle: each
 rank computes the contacts of its range of bodies and integrates those, with ghost
 bodies exchanged per step, and all bodies are gathered at the end
 (:mod:`fdfem.dem.split`).  ``state()`` gathers the contacts of all ranks (a checkpoint
@@ -42,10 +43,14 @@ from fdfem.dem.split import GhostExchange
 from fdfem.dem.walls import PlaneWall
 from fdfem.scene.config import ConfigError
 
-__all__ = ["DemSystem", "MAX_DEM_STEPS", "SKIN_FRACTION"]
+__all__ = ["DemSystem", "MAX_DEM_STEPS", "SKIN_FRACTION", "SPLIT_MIN_BODIES"]
 
 MAX_DEM_STEPS = 1e8  # more DEM sub-steps than this for a scene is a stiffness mistake
 SKIN_FRACTION = 0.2  # Verlet skin / smallest radius
+# the sub-cycle is split across ranks only with at least this many bodies per rank: it
+# syncs the ranks every DEM step, which costs more than it saves for fewer (measured:
+# 1000 spheres on 2 ranks of a loaded machine 22x slower than on one)
+SPLIT_MIN_BODIES = 2000
 
 # the state of a DemSystem (checkpoint names, keep them stable): the contact arrays and
 # histories, the loads of the current step, the counters
@@ -72,7 +77,8 @@ class DemSystem:
     def __init__(self, bodies: RigidBodies, contact_model: ContactModel,
                  walls: Sequence[Any] = (), gravity: Sequence[float] = (0.0, 0.0, 0.0),
                  dt: Optional[float] = None, t_end: Optional[float] = None,
-                 skin: Optional[float] = None, comm: Any = None) -> None:
+                 skin: Optional[float] = None, comm: Any = None,
+                 split_min_bodies: int = SPLIT_MIN_BODIES) -> None:
         self.bodies = b = bodies
         self.model = contact_model
         self.gravity = np.zeros(3)
@@ -129,7 +135,9 @@ class DemSystem:
         self.text = np.zeros((n, 3))
         self.counts = np.zeros(3, np.int64)
         self.fast = bool(b.round.all() and not self.curved_walls and not b.has_prescribed)
-        self.comm = comm if comm is not None and comm.size > 1 and self.fast and self.search else None
+        split = (comm is not None and comm.size > 1 and self.fast and self.search
+                 and n >= split_min_bodies * comm.size)
+        self.comm = comm if split else None
         self.split = GhostExchange(self.comm, n) if self.comm else None
         self.own = self.split.own if self.split else np.array([0, n], np.int64)
         self._shaped = np.flatnonzero(~b.round)

@@ -34,10 +34,10 @@ log = get_logger(__name__)
 __all__ = ["DemSimulation"]
 
 
-def dem_system_of_scene(scene: Scene, comm: Any = None) -> DemSystem:
+def dem_system_of_scene(scene: Scene, comm: Any = None, **split: int) -> DemSystem:
     """The bodies of a DEM-only scene, inside the walls of ``dem.box`` (checked), as a
-    DemSystem with the scene's contact law, gravity and DEM step (the contacts split
-    across the ranks of ``comm``, if given)."""
+    DemSystem with the scene's contact law, gravity and DEM step (the sub-cycle split
+    across the ranks of ``comm``, if given; ``split``: ``split_min_bodies``)."""
     dim = scene_dimension(scene)
     bodies = build_bodies(scene, dim)
     walls = []
@@ -49,7 +49,7 @@ def dem_system_of_scene(scene: Scene, comm: Any = None) -> DemSystem:
         _check_inside(bodies, lower, upper, dim)
     model = ContactModel.from_config(scene.contact)
     return DemSystem(bodies, model, walls, scene.gravity, dt=scene.dem.dt, t_end=scene.time.t_end,
-                     comm=comm)
+                     comm=comm, **split)
 
 
 def _check_inside(bodies: RigidBodies, lower, upper, dim: int) -> None:
@@ -78,8 +78,9 @@ class DemSimulation(SteppedRun):
         self.scene, self.comm = scene, comm
         self.system = dem_system_of_scene(scene, comm)
         if comm.size > 1 and self.system.comm is None:
-            log.warning("these bodies/walls take the DEM's Python path: every rank repeats "
-                        "the whole computation")
+            log.warning("the DEM sub-cycle is not split across ranks (Python path of general "
+                        "shapes/walls, or fewer than SPLIT_MIN_BODIES bodies per rank): every "
+                        "rank repeats the whole computation")
         self.bodies = self.system.bodies
         log.info(f"DEM: {self.bodies.n} bodies ({self.bodies.dim}D), "
                  f"t_c = {self.system.contact_duration:.4g} s, dt = {self.system.dt:.4g} s, "
