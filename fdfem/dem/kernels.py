@@ -195,19 +195,8 @@ def substeps(nsteps, dt, dim, search, skin, bodies, loads, lists, walls, par, co
                        axis_inertia, inv_mass, force, torque, cforce, ctorque, ref_pos, select,
                        every)
     for s in range(nsteps):
-        if search and moved:
-            m = rebuild_lists(pos, radius, skin, lists, walls)
-            counts[2] += 1
-            if m < 0:
-                counts[1] = m
-                return s
-        c = 0
-        if search:
-            c = pair_forces(pair_i, pair_j, hist, npairs[0], pos, vel, omega, radius, inv_mass,
-                            is_round, cforce, ctorque, par, dt)
-            c += plane_wall_forces(wall_p, wall_n, near, npairs[1], whist, pos, vel, omega,
-                                   radius, mass, inv_mass, is_round, cforce, ctorque, par, dt)
-        counts[0] = c
+        if not contact_substep(moved, dt, search, skin, bodies, loads, lists, walls, par, counts):
+            return s
         if s < nsteps - 1:
             moved = _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega,
                                principal, motion, axis, axis_inertia, inv_mass, force, torque,
@@ -232,11 +221,12 @@ def open_substep(dt, dim, skin, bodies, loads, lists, idx):
                       ref_pos, select, idx)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def contact_substep(moved, dt, search, skin, bodies, loads, lists, walls, par, counts):
-    """This rank's share of a step's contacts (its pairs and wall contacts, ``own``) into
-    cforce/ctorque, after a rebuild of its lists if ``moved``.  False if the pair arrays
-    must grow first (counts[1] = -needed; nothing changed)."""
+    """A step's contacts (of this rank's bodies, ``own``) into cforce/ctorque, after a
+    rebuild of the lists if ``moved``.  False if the pair arrays must grow first
+    (counts[1] = -needed; nothing changed).  Inlined into :func:`substeps` (a call with
+    tuples costs 12 % of a step of 8 spheres)."""
     (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
      radius, is_round, force, torque) = bodies
     cforce, ctorque, fext, text = loads
