@@ -154,7 +154,8 @@ class RigidBodies:
         self.force = np.zeros((n, 3))
         self.torque = np.zeros((n, 3))
         for b, s in enumerate(specs):
-            self.set_velocity(b, s.velocity, s.angular_velocity)
+            self._set_velocity(b, s.velocity, s.angular_velocity)
+        self.refresh_omega()            # once: per body it made the set-up O(N^2)
         self.apply_prescribed(0.0)
 
     # -- state --------------------------------------------------------------------
@@ -180,6 +181,11 @@ class RigidBodies:
 
     def set_velocity(self, b: int, velocity: Sequence[float], angular_velocity: Sequence[float]) -> None:
         """Set v and w of body b (projected on what its motion allows)."""
+        self._set_velocity(b, velocity, angular_velocity)
+        self.refresh_omega()
+
+    def _set_velocity(self, b: int, velocity: Sequence[float], angular_velocity: Sequence[float]) -> None:
+        """:meth:`set_velocity` without the world angular velocities of all bodies."""
         mo = self.motion[b]
         if mo == FIXED:
             self.velocity[b] = 0.0
@@ -198,7 +204,6 @@ class RigidBodies:
             self.angmom[b] = r @ (self.principal[b] * (r.T @ w))
         if mo == PRESCRIBED:
             self.omega[b] = w
-        self.refresh_omega()
 
     def refresh_omega(self) -> None:
         """Recompute the world angular velocity from L and q."""
