@@ -119,19 +119,24 @@ class RigidBodies:
         self.round = np.array([s.shape is None for s in specs], dtype=bool)
         self.shapes = [s.shape for s in specs]
         self._prescribed: dict[int, tuple[Optional[VectorOfTime], Optional[VectorOfTime]]] = {}
+        frames: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}   # a population: one tensor
         for b, s in enumerate(specs):
             self.position[b] = _vec3(s.position, dim)
             inertia = np.asarray(s.inertia, float)
             if dim == 3:
-                moments, axes = principal_axes(inertia)
+                key = inertia.tobytes()
+                if key not in frames:
+                    moments, axes = principal_axes(inertia)
+                    frames[key] = (moments, matrix_to_quat(axes))
+                moments, self.frame[b] = frames[key]
                 if np.any(moments <= 0):
                     raise ValueError(f"body '{s.name}' has a non-positive principal moment")
                 self.principal[b] = moments
-                self.frame[b] = matrix_to_quat(axes)
-                q_shape = (np.array([1.0, 0, 0, 0]) if s.orientation is None or len(s.orientation) == 0
-                           else np.asarray(s.orientation, float))
-                q_shape = q_shape / np.linalg.norm(q_shape)
-                self.quat[b] = quat_multiply(q_shape, self.frame[b])
+                if s.orientation is None or len(s.orientation) == 0:
+                    self.quat[b] = self.frame[b]            # the identity times the frame
+                else:
+                    q_shape = np.asarray(s.orientation, float)
+                    self.quat[b] = quat_multiply(q_shape / np.linalg.norm(q_shape), self.frame[b])
             else:
                 izz = float(inertia[2, 2]) if inertia.ndim == 2 else float(inertia)
                 if izz <= 0:
@@ -200,8 +205,11 @@ class RigidBodies:
             self.angmom[b] = self.axis_inertia[b] * (w @ self.axis[b]) * self.axis[b]
         else:
             self.velocity[b] = _vec3(velocity, self.dim)
-            r = quat_to_matrix(self.quat[b])
-            self.angmom[b] = r @ (self.principal[b] * (r.T @ w))
+            if w.any():
+                r = quat_to_matrix(self.quat[b])
+                self.angmom[b] = r @ (self.principal[b] * (r.T @ w))
+            else:
+                self.angmom[b] = 0.0
         if mo == PRESCRIBED:
             self.omega[b] = w
 
