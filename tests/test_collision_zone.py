@@ -39,14 +39,14 @@ def corner_scene(**extra) -> dict:
     return scene
 
 
-def test_a_disk_rests_in_a_corner_at_the_zone(tmp_path):
+def test_a_disk_rests_in_a_corner_at_the_zone(shared_tmp_path):
     """150 steps: the disk settles 0.5 h onto the zone above the floor and rests there:
     every speed below 0.03 m/s (without the zone, from one cell: 1.62 m/s), at the end
     |v| < 1e-4, the contact carries the buoyant weight, and bodies.csv reports the
     physical gaps (the disk's own radius, not the DEM's r + zone / 2)."""
-    result = run_scene(scene_from_dict(corner_scene()), tmp_path / "run", overwrite=True,
+    result = run_scene(scene_from_dict(corner_scene()), shared_tmp_path / "run", overwrite=True,
                        progress=False)
-    rows = np.genfromtxt(tmp_path / "run" / "bodies.csv", delimiter=",", names=True)
+    rows = np.genfromtxt(shared_tmp_path / "run" / "bodies.csv", delimiter=",", names=True)
     speed = np.hypot(rows["v_x"], rows["v_y"])
     assert np.all(np.isfinite(speed)) and speed.max() < 0.03
     assert speed[-1] < 1e-4

@@ -175,7 +175,7 @@ class CahouetChabard:
 
 
 # fdfem's choices for the step's preconditioner (prefix + key; measured on DFG 2D-2, see
-# docs/notes-krylov.md): PETSc's selfp Schur approximation (12 GMRES iterations a step at
+# docs/method.md, "The monolithic scheme without a factorisation"): PETSc's selfp Schur approximation (12 GMRES iterations a step at
 # level 2 against 19 with Cahouet--Chabard, and cheaper per step), block-Jacobi ILU(0) on
 # the velocity block (:data:`SCHUR_DEFAULTS`; BoomerAMG there needs > 1000 iterations on
 # the first BDF2 step at level 2), one set-up serving 10 steps; and for the
