@@ -55,3 +55,44 @@ def test_stalled_momentum_solve_falls_back_to_lu():
     assert kind_krylov == "bcgs" and kind_lu == "preonly"
     assert np.allclose(cd_lu, cd_krylov, rtol=1e-5, atol=1e-8), (cd_lu, cd_krylov)
     assert abs(norm_lu / norm_krylov - 1) < 1e-6
+
+
+class _BreakdownOnce:
+    """A momentum KSP whose first BiCGStab solve reports divergence (reason -4, as
+    BiCGStab did in the dense 50-disk cavity at t 1.97 s); everything else is the KSP's."""
+
+    def __init__(self, ksp) -> None:
+        self._ksp, self._fake, self.failed = ksp, False, 0
+
+    def __getattr__(self, name):
+        return getattr(self._ksp, name)
+
+    def solve(self, b, x) -> None:
+        self._ksp.solve(b, x)
+        self._fake = self._ksp.getType() == "bcgs" and self.failed == 0
+        self.failed += self._fake
+
+    def getConvergedReason(self) -> int:
+        return -4 if self._fake else self._ksp.getConvergedReason()
+
+
+def test_a_diverging_bicgstab_momentum_solve_goes_on_with_gmres():
+    """The solve is redone with GMRES and the same ILU (whose residual cannot grow), GMRES
+    stays for the following steps (not LU), and the answer is the Krylov one.  In the dense
+    50-disk cavity this replaced the LU fallback from t = 1.97 s (GMRES converged)."""
+    import numpy as np
+
+    sets = ["mesh.params.refine_h=0.01", "time.scheme='projection'", "time.dt=0.02",
+            "time.t_end=0.1"]
+    runs = []
+    for flaky in (False, True):
+        sim = Simulation(load_scene(DEMOS / "dfg-2d-1-immersed.toml", sets))
+        if flaky:
+            for system in sim.solver._momentum:
+                system.ksp = _BreakdownOnce(system.ksp)
+        sim.run(progress=False)
+        runs.append((np.array(sim.series()["Cd"]), [s.ksp.getType() for s in sim.solver._momentum]))
+    (cd_bcgs, kinds_bcgs), (cd_gmres, kinds_gmres) = runs
+    assert set(kinds_bcgs) == {"bcgs"} and set(kinds_gmres) == {"gmres"}
+    # two Krylov methods at rtol 1e-8 through the start-up transient: measured 2.6e-5
+    assert np.allclose(cd_gmres, cd_bcgs, rtol=1e-4, atol=1e-8), (cd_gmres, cd_bcgs)

@@ -283,9 +283,23 @@ class ProjectionSolver(UnsteadySolver):
         vec = compat.petsc_vec(x)
         x0 = vec.copy() if what == "momentum" else None
         ksp.solve(b, vec)
+        if ksp.getConvergedReason() < 0 and what == "momentum" and ksp.getType() not in ("preonly", "gmres"):
+            # BiCGStab's residual is not monotone: with the forcing's gamma/dt in the matrix
+            # it can break down or exceed the divergence tolerance (seen in the dense
+            # 50-disk cavity at t 0.27-1.97 s).  GMRES with the same ILU cannot diverge;
+            # it is tried first, the direct solve only if it fails too
+            reason, kind = ksp.getConvergedReason(), ksp.getType()
+            ksp.setType("gmres")
+            ksp.setGMRESRestart(100)
+            x0.copy(vec)
+            ksp.solve(b, vec)
+            log.warning("fluid momentum solve: KSP reason %d at t = %.6g with %s/%s; GMRES %s, "
+                        "and is used for the momentum step from now on", reason, self.t, kind,
+                        ksp.getPC().getType(),
+                        "converged" if ksp.getConvergedReason() > 0 else "failed too")
         if ksp.getConvergedReason() < 0 and what == "momentum" and ksp.getType() != "preonly":
-            # the forcing's gamma/dt can make ILU-preconditioned BiCGStab stall (seen with
-            # order-0 forcing at D/20): go on with a direct solve of this sub-problem
+            # the forcing's gamma/dt can make ILU-preconditioned Krylov solves stall (seen
+            # with order-0 forcing at D/20): go on with a direct solve of this sub-problem
             log.warning("fluid momentum solve: KSP reason %d at t = %.6g with %s/%s; "
                         "using LU (MUMPS) for the momentum step from now on",
                         ksp.getConvergedReason(), self.t, ksp.getType(), ksp.getPC().getType())
