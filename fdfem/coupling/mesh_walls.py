@@ -132,6 +132,18 @@ class MeshWall:
         best_d, normal, _ = self._closest(p)
         return best_d - self.offset, normal
 
+    def distance_and_velocity(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """``distance(points)`` and the velocity (n, 3) of the same closest facets (None
+        at rest), from one closest-facet search: the DEM's contact with a disk or sphere
+        needs both at every sub-step, and the contact point lies on the normal through
+        the centre, so its closest facet is the centre's."""
+        p = np.atleast_2d(np.asarray(points, float))
+        if self.tree is None:
+            return np.full(len(p), np.inf), np.zeros_like(p), None
+        best_d, normal, facet = self._closest(p)
+        velocity = self.facet_velocity[facet] if self.moving else None
+        return best_d - self.offset, normal, velocity
+
     def _closest(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signed distance, inward normal (n, 3) and closest facet of points p (n, >= gdim)."""
         pts = p[:, :self.dim]

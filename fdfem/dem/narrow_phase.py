@@ -130,12 +130,17 @@ def curved_wall_forces(bodies: RigidBodies, walls: Sequence[Any], near: np.ndarr
         idx = np.flatnonzero(b.round & (near[:, w] | (h[:, 0] > 0) | (h[:, 1] > 0)))
         if len(idx) == 0:
             continue
-        d, nrm = wall.distance(b.position[idx])
+        both = getattr(wall, "distance_and_velocity", None)    # one search for both (mesh walls)
+        if both is not None:
+            d, nrm, vw = both(b.position[idx])
+        else:
+            d, nrm = wall.distance(b.position[idx])
         nrm = pad3(nrm)
         delta = b.radius[idx] - d
         point = b.position[idx] - (b.radius[idx] - 0.5 * np.maximum(delta, 0))[:, None] * nrm
         rows = h[idx].copy()
-        vw = wall_velocity(wall, point)
+        if both is None:
+            vw = wall_velocity(wall, point)
         vw = np.zeros((len(idx), 3)) if vw is None else vw
         c += point_forces(idx.astype(np.int64), np.full(len(idx), -1, np.int64), delta, nrm,
                           point, vw, rows, b.position, b.velocity, b.omega, b.radius, b.inv_mass,
