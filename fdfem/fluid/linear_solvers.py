@@ -16,7 +16,7 @@ from fdfem import compat
 from fdfem.scene.config import ConfigError
 
 __all__ = ["SceneOptions", "NO_OPTIONS", "SCHUR_DEFAULTS", "lu_solver", "krylov_solver",
-           "schur_solver", "CahouetChabard", "SaddlePointSolver", "assemble_rhs", "assemble_system", "check_converged"]
+           "schur_solver", "CahouetChabard", "SaddlePointSolver", "assemble_rhs", "check_converged"]
 
 
 class SceneOptions:
@@ -296,14 +296,6 @@ def assemble_rhs(b: PETSc.Vec, L, a, bcs, x0: PETSc.Vec | None = None, scale: fl
         compat.apply_lifting(b, [a], bcs=[bcs], x0=[x0], scale=scale)
     compat.ghost_update_add(b)
     compat.set_bc(b, bcs, x0, scale)
-
-
-def assemble_system(A: PETSc.Mat, a, b: PETSc.Vec, L, bcs) -> None:
-    """A <- a with bc rows of the identity, b <- L lifted (collective; what changes per step)."""
-    A.zeroEntries()
-    compat.assemble_matrix(A, a, bcs=bcs)
-    A.assemble()
-    assemble_rhs(b, L, a, bcs)
 
 
 def check_converged(ksp: PETSc.KSP, what: str, t: float) -> None:
