@@ -126,11 +126,8 @@ class MeshWall:
         return self.facet_velocity[self._closest(p)[2]]
 
     def distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p = np.atleast_2d(np.asarray(points, float))
-        if self.tree is None:
-            return np.full(len(p), np.inf), np.zeros_like(p)
-        best_d, normal, _ = self._closest(p)
-        return best_d - self.offset, normal
+        d, normal, _ = self.distance_and_velocity(points)
+        return d, normal
 
     def distance_and_velocity(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """``distance(points)`` and the velocity (n, 3) of the same closest facets (None
