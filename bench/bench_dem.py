@@ -256,7 +256,7 @@ def profile(count: int, t_settle: float, substeps: int, calls: int = 100) -> Non
             s.pair_i, s.pair_j, s.hist, s.npairs[0], b.position, b.velocity, b.omega, b.radius,
             b.inv_mass, b.round, s.cforce, s.ctorque, s.par, h)),
         "wall forces": best(lambda: plane_wall_forces(
-            s.wall_p, s.wall_n, s.near, s.npairs[1], s.whist, b.position, b.velocity, b.omega,
+            s.wall_p, s.wall_n, s.wall_v, s.near, s.npairs[1], s.whist, b.position, b.velocity, b.omega,
             b.radius, b.mass, b.inv_mass, b.round, s.cforce, s.ctorque, s.par, h)),
     }
     rebuild = best(lambda: kernels.rebuild_lists(b.position, b.radius, s.skin, lists, walls))

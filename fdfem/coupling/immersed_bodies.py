@@ -76,11 +76,10 @@ class ImmersedBodies:
         self._states: tuple[bytes, list] | None = None    # the last states() and its key
         self.mass_factor = self._virtual_mass()
         self.dem = None
+        self.contact_walls: list = []     # what the DEM's walls come from (at_time: moving lids)
         if self.moving:
-            from fdfem.coupling.mesh_walls import MeshWall, wall_groups
-            names = wall_groups(scene, mesh_data.groups) if scene.contact.enabled else []
-            walls = [MeshWall(mesh_data.mesh, mesh_data.facet_tags, [mesh_data.tag(n) for n in names],
-                              "+".join(names), offset=0.5 * collision_zone(scene))] if names else []
+            self.contact_walls = self._contact_walls(scene, mesh_data, collision_zone(scene))
+            walls = [p for w in self.contact_walls for p in getattr(w, "planes", [w])]
             self.dem = DemSystem(self.rigid, ContactModel.from_config(scene.contact), walls,
                                  scene.gravity)
         self.peak_speed = np.zeros(len(self.names))   # max |v| over the recorded steps
@@ -93,6 +92,31 @@ class ImmersedBodies:
         # lists, u_ib (eqs 3-5), forces (eq. 7); the DEM part and the steady fixed point
         # are not split out (the driver's timings["bodies"] has the whole)
         self.timings = {"colour": 0.0, "reconstruction": 0.0, "forces": 0.0}
+
+    @staticmethod
+    def _contact_walls(scene, mesh_data, zone: float) -> list:
+        """The contact walls of the mesh (velocities of the moving_wall boundaries set):
+        one :class:`MeshWall`, or its faces as DEM planes where the domain is a box
+        (``fdfem.coupling.box_walls``: exact there, and the fused DEM path)."""
+        from fdfem.coupling.box_walls import box_walls
+        from fdfem.coupling.mesh_walls import MeshWall, set_boundary_velocities, wall_groups
+        names = wall_groups(scene, mesh_data.groups) if scene.contact.enabled else []
+        if not names:
+            return []
+        wall = MeshWall(mesh_data.mesh, mesh_data.facet_tags, [mesh_data.tag(n) for n in names],
+                        "+".join(names), offset=0.5 * zone)
+        set_boundary_velocities([wall], scene, mesh_data.groups)
+        box = box_walls(mesh_data.mesh, wall)
+        log.debug("contact walls %s: %s", wall.name,
+                  f"{len(box.planes)} box planes" if box else "mesh facets")
+        return [box if box is not None else wall]
+
+    def walls_at_time(self, t: float) -> None:
+        """The contact walls' velocities at t (a lid that changes speed; once per fluid
+        step, at the middle of the DEM's interval)."""
+        for wall in self.contact_walls:
+            if wall.laws:
+                wall.at_time(t)
 
     def _virtual_mass(self) -> np.ndarray:
         """Stabilise the explicit coupling of free bodies with a virtual mass (Schwarz,

@@ -15,7 +15,8 @@ step); the layouts, built by ``DemSystem``:
   the near list], the scratch arrays of a rebuild, the positions at the last rebuild
   and own = [lo, hi): the bodies whose pairs (i = lo..hi-1 < j) and wall contacts this
   rank computes (all bodies serially);
-- ``walls`` = (wall_p, wall_n, near, whist): the planes, their near list and histories.
+- ``walls`` = (wall_p, wall_n, wall_v, near, whist): the planes (point, normal, sliding
+  velocity), their near list and histories.
 """
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ def rebuild_lists(pos, radius, skin, lists, walls):
     returns the new pair count, or -count if the pair arrays are too small (nothing
     changed then)."""
     select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
-    wall_p, wall_n, near, whist = walls
+    wall_p, wall_n, wall_v, near, whist = walls
     m = build_pairs(pos, radius, select, skin, tmp_i, tmp_j, own[0], own[1])
     if m > tmp_i.shape[0]:
         return -m
@@ -54,7 +55,7 @@ def rebuild_lists(pos, radius, skin, lists, walls):
 
 @numba.njit(cache=True)
 def _round_contact_forces(pos, vel, omega, radius, mass, inv_mass, is_round, cforce, ctorque,
-                          pair_i, pair_j, hist, npairs, wall_p, wall_n, near, whist, par, dt):
+                          pair_i, pair_j, hist, npairs, wall_p, wall_n, wall_v, near, whist, par, dt):
     """:func:`contact_forces` on unpacked arrays, what the sub-cycle calls every step:
     passing tuples of arrays to an inner kernel costs ~0.2 us per call (measured: 8
     spheres in the dem-box scene, 12 % slower per step; 1000 spheres: within noise)."""
@@ -62,7 +63,7 @@ def _round_contact_forces(pos, vel, omega, radius, mass, inv_mass, is_round, cfo
     ctorque[:] = 0.0
     c = pair_forces(pair_i, pair_j, hist, npairs[0], pos, vel, omega, radius, inv_mass,
                     is_round, cforce, ctorque, par, dt)
-    c += plane_wall_forces(wall_p, wall_n, near, npairs[1], whist, pos, vel, omega, radius,
+    c += plane_wall_forces(wall_p, wall_n, wall_v, near, npairs[1], whist, pos, vel, omega, radius,
                            mass, inv_mass, is_round, cforce, ctorque, par, dt)
     return c
 
@@ -75,9 +76,9 @@ def contact_forces(bodies, loads, lists, walls, par, dt):
      radius, is_round, force, torque) = bodies
     cforce, ctorque, fext, text = loads
     select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
-    wall_p, wall_n, near, whist = walls
+    wall_p, wall_n, wall_v, near, whist = walls
     return _round_contact_forces(pos, vel, omega, radius, mass, inv_mass, is_round, cforce,
-                                 ctorque, pair_i, pair_j, hist, npairs, wall_p, wall_n, near,
+                                 ctorque, pair_i, pair_j, hist, npairs, wall_p, wall_n, wall_v, near,
                                  whist, par, dt)
 
 
@@ -185,7 +186,7 @@ def substeps(nsteps, dt, dim, search, skin, bodies, loads, lists, walls, par, co
      radius, is_round, force, torque) = bodies
     cforce, ctorque, fext, text = loads
     select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
-    wall_p, wall_n, near, whist = walls
+    wall_p, wall_n, wall_v, near, whist = walls
     lim = (0.5 * skin) ** 2     # as needs_rebuild
     if nsteps <= 0:
         return 0
@@ -231,7 +232,7 @@ def contact_substep(moved, dt, search, skin, bodies, loads, lists, walls, par, c
      radius, is_round, force, torque) = bodies
     cforce, ctorque, fext, text = loads
     select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
-    wall_p, wall_n, near, whist = walls
+    wall_p, wall_n, wall_v, near, whist = walls
     if search and moved:
         m = rebuild_lists(pos, radius, skin, lists, walls)
         counts[2] += 1
@@ -242,7 +243,7 @@ def contact_substep(moved, dt, search, skin, bodies, loads, lists, walls, par, c
     if search:
         c = pair_forces(pair_i, pair_j, hist, npairs[0], pos, vel, omega, radius, inv_mass,
                         is_round, cforce, ctorque, par, dt)
-        c += plane_wall_forces(wall_p, wall_n, near, npairs[1], whist, pos, vel, omega, radius,
+        c += plane_wall_forces(wall_p, wall_n, wall_v, near, npairs[1], whist, pos, vel, omega, radius,
                                mass, inv_mass, is_round, cforce, ctorque, par, dt)
     counts[0] = c
     return True

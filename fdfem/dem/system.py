@@ -122,6 +122,8 @@ class DemSystem:
         self.npairs = np.zeros(2, np.int64)
         self.wall_p = np.array([w.point for w in self.plane_walls], float).reshape(-1, 3)
         self.wall_n = np.array([w.normal for w in self.plane_walls], float).reshape(-1, 3)
+        self.wall_v = np.zeros_like(self.wall_n)      # sliding planes: refreshed by advance
+        self._plane_velocities()
         self.near = np.zeros(n * len(self.plane_walls), np.int64)
         self.whist = np.zeros((n * len(self.plane_walls), HIST))
         self.curved_near = np.zeros((n, len(self.curved_walls)), dtype=bool)
@@ -292,7 +294,13 @@ class DemSystem:
                 self.ref_pos, self.own)
 
     def _walls(self) -> tuple:
-        return (self.wall_p, self.wall_n, self.near, self.whist)
+        return (self.wall_p, self.wall_n, self.wall_v, self.near, self.whist)
+
+    def _plane_velocities(self) -> None:
+        """The planes' sliding velocities as they are now (a lid that changes speed sets
+        its PlaneWall's velocity between fluid steps)."""
+        for w, wall in enumerate(self.plane_walls):
+            self.wall_v[w] = wall.velocity_of_plane
 
     # -- time stepping -------------------------------------------------------------------
     def advance(self, dt_fluid: float, external_force: Optional[np.ndarray] = None,
@@ -303,6 +311,7 @@ class DemSystem:
             return 0
         n = max(1, int(math.ceil(dt_fluid / self.dt - 1e-9)))
         h = dt_fluid / n
+        self._plane_velocities()
         self._set_external(external_force, external_torque)
         self._totals()
         if self.comm:

@@ -5,9 +5,10 @@ domain, the unit normal pointing into it (fdfem.coupling.mesh_walls makes the wa
 of a fluid mesh).  A wall may move tangentially (a driven lid): then it also has
 ``velocity(points) -> (n, 3)``, its velocity at the points, which the contact law
 takes as the partner's velocity (eqs. 8-9 see v_body - v_wall; :func:`wall_velocity`).
-Planes are static.  Planes have a numba narrow phase of their own (spheres/disks
-against planes, the fused DEM path); their broad phase is a near list of the bodies
-whose surface was within the skin of the plane at the last rebuild.  Other walls go
+A plane may slide in its own plane with a uniform velocity (``PlaneWall.velocity_of_plane``:
+the lid of a box-shaped cavity).  Planes have a numba narrow phase of their own
+(spheres/disks against planes, the fused DEM path); their broad phase is a near list of
+the bodies whose surface was within the skin of the plane at the last rebuild.  Other walls go
 through the point contacts of :mod:`fdfem.dem.narrow_phase`.
 """
 from __future__ import annotations
@@ -45,19 +46,40 @@ def wall_velocity(wall: Wall, points: np.ndarray) -> np.ndarray | None:
 
 @dataclass
 class PlaneWall:
-    """The plane through ``point`` with unit ``normal`` pointing into the domain."""
+    """The plane through ``point`` with unit ``normal`` pointing into the domain, sliding
+    in its own plane with the uniform ``velocity_of_plane`` (3,) (zero: at rest)."""
     point: np.ndarray
     normal: np.ndarray
     name: str = "plane"
+    velocity_of_plane: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.point = np.asarray(self.point, float)
         n = np.asarray(self.normal, float)
         self.normal = n / np.linalg.norm(n)
+        self.set_velocity(np.zeros(3) if self.velocity_of_plane is None else self.velocity_of_plane)
+
+    def set_velocity(self, velocity: np.ndarray) -> None:
+        """Slide the plane with ``velocity`` (its normal part must vanish: a plane that
+        moves along its normal would change the domain)."""
+        v = np.zeros(3)
+        w = np.asarray(velocity, float).ravel()[:3]
+        v[:len(w)] = w
+        if abs(v @ self.normal) > 1e-12 * max(float(np.linalg.norm(v)), 1e-300):
+            raise ValueError(f"plane wall '{self.name}': velocity {v} is not in its plane")
+        self.velocity_of_plane = v
+
+    @property
+    def moving(self) -> bool:
+        return bool(np.any(self.velocity_of_plane != 0.0))
 
     def distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p = np.atleast_2d(points)
         return (p - self.point) @ self.normal, np.broadcast_to(self.normal, p.shape).copy()
+
+    def velocity(self, points: np.ndarray) -> np.ndarray:
+        """The plane's velocity (n, 3) at world points (the same everywhere)."""
+        return np.broadcast_to(self.velocity_of_plane, (len(np.atleast_2d(points)), 3)).copy()
 
 
 @dataclass
@@ -116,10 +138,11 @@ def near_planes(pos, radius, wall_p, wall_n, skin, near, first=0, stop=-1):
 
 
 @numba.njit(cache=True)
-def plane_wall_forces(wall_p, wall_n, near, n_near, whist, pos, vel, omega, radius, mass,
+def plane_wall_forces(wall_p, wall_n, wall_v, near, n_near, whist, pos, vel, omega, radius, mass,
                       inv_mass, is_round, force, torque, par, dt):
     """Sphere/disk - plane contacts of the near list; whist[b * n_walls + w] is the
-    history of body b on wall w.  Returns the number of touching contacts."""
+    history of body b on wall w, wall_v[w] the plane's sliding velocity (eqs. 8-9 see
+    v_body - v_wall at the contact point).  Returns the number of touching contacts."""
     touching = 0
     nw = wall_p.shape[0]
     for k in range(n_near):
@@ -137,9 +160,9 @@ def plane_wall_forces(wall_p, wall_n, near, n_near, whist, pos, vel, omega, radi
         arm = radius[b] - 0.5 * dc
         r0, r1, r2 = -arm * n0, -arm * n1, -arm * n2
         w0, w1, w2 = omega[b, 0], omega[b, 1], omega[b, 2]
-        vr0 = vel[b, 0] + w1 * r2 - w2 * r1
-        vr1 = vel[b, 1] + w2 * r0 - w0 * r2
-        vr2 = vel[b, 2] + w0 * r1 - w1 * r0
+        vr0 = vel[b, 0] + w1 * r2 - w2 * r1 - wall_v[w, 0]
+        vr1 = vel[b, 1] + w2 * r0 - w0 * r2 - wall_v[w, 1]
+        vr2 = vel[b, 2] + w0 * r1 - w1 * r0 - wall_v[w, 2]
         f0, f1, f2, fn = contact_force(delta, n0, n1, n2, vr0, vr1, vr2, mass[b], radius[b],
                                        whist, row, par, dt)  # eqs. (8)-(9), m_eff = m
         apply_force(b, f0, f1, f2, r0, r1, r2, force, torque)

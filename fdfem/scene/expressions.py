@@ -219,6 +219,10 @@ class VectorExpression:
     def is_constant(self) -> bool:
         return all(c.is_constant for c in self.components)
 
+    @property
+    def depends_on_space(self) -> bool:
+        return any(c.names & {"x", "y", "z"} for c in self.components)
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return np.vstack([c(x, self.t) for c in self.components])
 

@@ -53,7 +53,7 @@ class Simulation(SteppedRun):
         if scene.body or scene.bodies.count:
             from fdfem.coupling.immersed_bodies import ImmersedBodies
             self.bodies = ImmersedBodies(scene, md)
-        self._wall_gaps = self._moving_walls_and_gaps(md)
+        self._wall_gaps = self._make_wall_gaps(md)
         forcing = self.bodies.make_forcing if self.bodies is not None else None
         self.solver = make_fluid_solver(md.mesh, md.facet_tags, md.groups, scene, forcing=forcing)
         self.frame = None
@@ -87,15 +87,13 @@ class Simulation(SteppedRun):
         md.mesh.comm.Allreduce(local, box, op=MPI.MIN)
         return box[0], -box[1]
 
-    def _moving_walls_and_gaps(self, md) -> Any:
-        """The DEM's mesh walls get the velocity of the moving_wall boundaries (the
-        contact sees the lid's motion); a free body's gap to each wall group is recorded
-        (``gap_<group>`` in bodies.csv) for its contact quantities (collective)."""
-        from fdfem.coupling.mesh_walls import WallGaps, set_boundary_velocities, wall_groups
+    def _make_wall_gaps(self, md) -> Any:
+        """What measures a free body's gap to each wall group (``gap_<group>`` in
+        bodies.csv, for its contact quantities), or None (collective)."""
+        from fdfem.coupling.mesh_walls import WallGaps, wall_groups
         from fdfem.dem.integrator import FREE
         if self.bodies is None or self.bodies.dem is None:
             return None
-        set_boundary_velocities(self.bodies.dem.walls, self.scene, md.groups)
         names = wall_groups(self.scene, md.groups) if self.scene.contact.enabled else []
         if not names or not np.any(self.bodies.rigid.motion == FREE):
             return None
@@ -247,10 +245,7 @@ class Simulation(SteppedRun):
     def _bodies_after(self, dt: float) -> None:
         if self.bodies is not None:
             t0 = time.perf_counter()
-            if self.bodies.dem is not None:          # a lid that changes speed, for the contact
-                for wall in self.bodies.dem.walls:
-                    if getattr(wall, "laws", None):
-                        wall.at_time(self.solver.t - 0.5 * dt)
+            self.bodies.walls_at_time(self.solver.t - 0.5 * dt)   # a lid that changes speed
             self.bodies.after_fluid_step(self.solver.forced_velocity, dt)
             if self.frame is not None:
                 self.frame.after_bodies()
