@@ -8,8 +8,9 @@ step); the layouts, built by ``DemSystem``:
 - ``bodies`` = (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia,
   mass, inv_mass, radius, is_round, force, torque): the arrays of
   :class:`fdfem.dem.rigid.RigidBodies`, force/torque the totals of the step;
-- ``loads`` = (cforce, ctorque, fext, text): contact force/torque and the constant
-  external ones (gravity, hydrodynamic);
+- ``loads`` = (cforce, ctorque, fext, text, turn): contact force/torque, the constant
+  external ones (gravity, hydrodynamic), and the spheres' pending turn (half-angle
+  vectors summed over sub-steps, not yet applied to quat: zero between calls);
 - ``lists`` = (select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own):
   the Verlet list with its contact histories, npairs = [pairs, (body, plane) entries of
   the near list], the scratch arrays of a rebuild, the positions at the last rebuild
@@ -74,7 +75,7 @@ def contact_forces(bodies, loads, lists, walls, par, dt):
     (zeroed first); returns the number of touching contacts."""
     (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
      radius, is_round, force, torque) = bodies
-    cforce, ctorque, fext, text = loads
+    cforce, ctorque, fext, text, turn = loads
     select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
     wall_p, wall_n, wall_v, near, whist = walls
     return _round_contact_forces(pos, vel, omega, radius, mass, inv_mass, is_round, cforce,
@@ -126,17 +127,30 @@ def sphere_bodies(motion, principal, dim):
     return sphere, np.flatnonzero(~sphere)
 
 
+TURN_FLUSH = 1e-6   # |pending half-angle|^2 at which a sphere's turn is applied (1e-3 rad)
+
+
+@numba.njit(cache=True)
+def _flush_turns(quat, turn, bodies):
+    """Apply and clear the pending turns of ``bodies`` (see :func:`_body_pass`)."""
+    for b in bodies:
+        if turn[b, 0] != 0.0 or turn[b, 1] != 0.0 or turn[b, 2] != 0.0:
+            rotate_by_half_angle(quat, b, turn[b, 0], turn[b, 1], turn[b, 2])
+            turn[b, 0] = turn[b, 1] = turn[b, 2] = 0.0
+
+
 @numba.njit(cache=True)
 def _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega, principal, motion,
                axis, axis_inertia, inv_mass, force, torque, cforce, ctorque, fext, text, ref_pos,
-               select):
+               select, turn):
     """The closing half of one step and the opening half of the next in one pass over the
     bodies (:func:`_close_step` then :func:`_open_step`, the same numbers in the same
-    order per body).  Spheres (``sphere``) inline: (h F) / m, w = L/I and one turn
+    order per body).  Spheres (``sphere``) inline: (h F) / m, w = L/I and the turn
     exp(h L / 2I) as in the integrator's kernels (a call per body costs more than the
-    work, in numba's reference counting), their totals F, T kept in registers (the
-    sub-cycle's last :func:`_close_step` writes them); the others through those
-    kernels.  Returns True if a body moved by more than sqrt(lim) since ``ref_pos``."""
+    work, in numba's reference counting), but summed in ``turn`` and applied when it
+    exceeds TURN_FLUSH (:func:`_flush_turns` at the end); their totals F, T kept in
+    registers (the sub-cycle's last :func:`_close_step` writes them); the others
+    through those kernels.  Returns True if a body moved by more than sqrt(lim) since ``ref_pos``."""
     h = 0.5 * dt
     dmax = 0.0
     for b in range(pos.shape[0]):
@@ -163,8 +177,18 @@ def _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega, prin
             ctorque[b, a] = 0.0
         if select[b]:
             dmax = max(dmax, d)
+        # the turn exp(h L / 2I) of a sphere changes nothing but its orientation: summed
+        # over sub-steps and applied once it exceeds TURN_FLUSH (and at the end)
         f = 0.5 * dt / inertia
-        rotate_by_half_angle(quat, b, f * angmom[b, 0], f * angmom[b, 1], f * angmom[b, 2])
+        u0 = turn[b, 0] + f * angmom[b, 0]
+        u1 = turn[b, 1] + f * angmom[b, 1]
+        u2 = turn[b, 2] + f * angmom[b, 2]
+        if u0 * u0 + u1 * u1 + u2 * u2 > TURN_FLUSH:
+            rotate_by_half_angle(quat, b, u0, u1, u2)
+            u0 = u1 = u2 = 0.0
+        turn[b, 0] = u0
+        turn[b, 1] = u1
+        turn[b, 2] = u2
     moved = dmax > lim
     if others.shape[0]:
         _close_step(dt, dim, pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia,
@@ -184,7 +208,7 @@ def substeps(nsteps, dt, dim, search, skin, bodies, loads, lists, walls, par, co
     the next step) if the pair arrays must grow: counts[1] < 0."""
     (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
      radius, is_round, force, torque) = bodies
-    cforce, ctorque, fext, text = loads
+    cforce, ctorque, fext, text, turn = loads
     select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
     wall_p, wall_n, wall_v, near, whist = walls
     lim = (0.5 * skin) ** 2     # as needs_rebuild
@@ -201,10 +225,11 @@ def substeps(nsteps, dt, dim, search, skin, bodies, loads, lists, walls, par, co
         if s < nsteps - 1:
             moved = _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega,
                                principal, motion, axis, axis_inertia, inv_mass, force, torque,
-                               cforce, ctorque, fext, text, ref_pos, select)
+                               cforce, ctorque, fext, text, ref_pos, select, turn)
         else:
             _close_step(dt, dim, pos, vel, quat, angmom, omega, principal, motion, axis,
                         axis_inertia, inv_mass, force, torque, cforce, ctorque, fext, text, every)
+            _flush_turns(quat, turn, every)
     return nsteps
 
 
@@ -215,7 +240,7 @@ def open_substep(dt, dim, skin, bodies, loads, lists, idx):
     True if one of them has moved by half the skin since the list was built."""
     (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
      radius, is_round, force, torque) = bodies
-    cforce, ctorque, fext, text = loads
+    cforce, ctorque, fext, text, turn = loads
     select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
     return _open_step(dt, dim, (0.5 * skin) ** 2, pos, vel, quat, angmom, omega, principal,
                       motion, axis, axis_inertia, inv_mass, force, torque, cforce, ctorque,
@@ -230,7 +255,7 @@ def contact_substep(moved, dt, search, skin, bodies, loads, lists, walls, par, c
     tuples costs 12 % of a step of 8 spheres)."""
     (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
      radius, is_round, force, torque) = bodies
-    cforce, ctorque, fext, text = loads
+    cforce, ctorque, fext, text, turn = loads
     select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
     wall_p, wall_n, wall_v, near, whist = walls
     if search and moved:
@@ -257,12 +282,13 @@ def next_substep(last, dt, dim, skin, sphere, others, bodies, loads, lists, idx)
     since the list was built."""
     (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
      radius, is_round, force, torque) = bodies
-    cforce, ctorque, fext, text = loads
+    cforce, ctorque, fext, text, turn = loads
     select, pair_i, pair_j, hist, npairs, tmp_i, tmp_j, tmp_h, ref_pos, own = lists
     if last:
         _close_step(dt, dim, pos, vel, quat, angmom, omega, principal, motion, axis,
                     axis_inertia, inv_mass, force, torque, cforce, ctorque, fext, text, idx)
+        _flush_turns(quat, turn, idx)
         return False
     return _body_pass(dt, dim, (0.5 * skin) ** 2, sphere, others, pos, vel, quat, angmom, omega,
                       principal, motion, axis, axis_inertia, inv_mass, force, torque, cforce,
-                      ctorque, fext, text, ref_pos, select)
+                      ctorque, fext, text, ref_pos, select, turn)

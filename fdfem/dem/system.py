@@ -135,6 +135,7 @@ class DemSystem:
         self.ctorque = self._contact_loads[1]
         self.fext = np.zeros((n, 3))
         self.text = np.zeros((n, 3))
+        self.turn = np.zeros((n, 3))    # spheres' pending turn in a sub-cycle (kernels._body_pass)
         self.counts = np.zeros(3, np.int64)
         self.fast = bool(b.round.all() and not self.curved_walls and not b.has_prescribed)
         split = (comm is not None and comm.size > 1 and self.fast and self.search
@@ -286,7 +287,7 @@ class DemSystem:
                 b.axis_inertia, b.mass, b.inv_mass, b.radius, b.round, b.force, b.torque)
 
     def _loads(self) -> tuple:
-        return (self.cforce, self.ctorque, self.fext, self.text)
+        return (self.cforce, self.ctorque, self.fext, self.text, self.turn)
 
     def _lists(self) -> tuple:
         ti, tj, th = self._tmp
