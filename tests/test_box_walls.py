@@ -94,3 +94,18 @@ def test_a_disk_in_the_corner_touches_both_walls():
     sink = m * 9.81 / 1e5          # the spring's static overlap on each wall
     assert x == pytest.approx(r - sink, abs=0.05 * sink)
     assert y == pytest.approx(r - sink, abs=0.05 * sink)
+
+
+def test_wall_gaps_of_round_bodies_from_the_planes():
+    """WallGaps.round_gaps of a box's groups uses their planes: the same gaps as the
+    closest-facet search, group by group (the lid alone, the other three sides)."""
+    from fdfem.coupling.mesh_walls import WallGaps
+    md, _ = _cavity_walls([1, 0])
+    gaps = WallGaps(md.mesh, md.facet_tags, md.groups, ["lid", "walls"])
+    assert sorted(gaps.planes) == ["lid", "walls"] and len(gaps.planes["walls"]) == 3
+    centres = np.zeros((50, 3))
+    centres[:, :2] = np.random.default_rng(3).uniform(0.0, 0.1, (50, 2))
+    radius = np.full(50, 0.004)
+    got = gaps.round_gaps(centres, radius)
+    for name, wall in gaps.walls.items():
+        assert np.max(np.abs(got[f"gap_{name}"] - (wall.distance(centres)[0] - radius))) < 1e-12

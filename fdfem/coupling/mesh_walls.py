@@ -190,7 +190,11 @@ class WallGaps:
     negative when the surface is behind the wall (an overlap).  Collective to build."""
 
     def __init__(self, mesh, facet_tags, groups: dict[str, int], names: list[str]) -> None:
+        from fdfem.coupling.box_walls import box_walls
         self.walls = {name: MeshWall(mesh, facet_tags, [groups[name]], name) for name in names}
+        # a group made of whole faces of a box domain: its planes (exact, and no search)
+        self.planes = {name: box.planes for name, wall in self.walls.items()
+                       if (box := box_walls(mesh, wall)) is not None}
         self._grid: _DistanceGrid | None = None     # built at the first pruned body_gaps
 
     def gaps(self, surface_points: np.ndarray) -> dict[str, float]:
@@ -204,8 +208,16 @@ class WallGaps:
         of its centre less its radius; an overlap gives minus the depth of the centre's
         closest point), from one closest-facet search of the N centres."""
         centres = np.atleast_2d(np.asarray(centres, float))
-        return {f"gap_{name}": wall.distance(centres)[0] - np.asarray(radius, float)
-                for name, wall in self.walls.items()}
+        return {f"gap_{name}": self._centre_distance(name, centres) - np.asarray(radius, float)
+                for name in self.walls}
+
+    def _centre_distance(self, name: str, centres: np.ndarray) -> np.ndarray:
+        """Distance of points to wall group ``name``: the nearest of its box planes
+        (inside a box the same as the facets'), or the closest-facet search."""
+        planes = self.planes.get(name)
+        if planes is None:
+            return self.walls[name].distance(centres)[0]
+        return np.min([(centres - p.point) @ p.normal for p in planes], axis=0)
 
     def body_gaps(self, samples: list[np.ndarray]) -> dict[str, np.ndarray]:
         """{``gap_<group>``: (N,) gap of each body}, ``samples`` the world surface points
