@@ -39,7 +39,8 @@ interface cells.  In the finite-element setting:
 Who scatters: ``update`` writes ``u_ib`` on every local dof of the forcing cells
 (owned and ghost), adds ghost contributions to their owners and forward-scatters, so
 ``u_ib`` is consistent on all ranks on return.  Probe points are gathered on every
-rank and evaluated on the rank that owns the containing cell (one collective per call).
+rank, located among the owned cells (``fdfem.ib.point_location``) and evaluated on the
+rank that owns the containing cell (one collective per call).
 """
 from __future__ import annotations
 
@@ -52,6 +53,8 @@ from mpi4py import MPI
 
 from fdfem import compat
 from fdfem.ib.body_set import BodySet, ShapeGroups, sum_by_body
+from fdfem.ib.point_location import CellLocator, LagrangeProbe
+from fdfem.ib.proximity import points_within
 from fdfem.ib.reconstruction import BodyState, angular_part, interface_velocity, rigid_velocity_at
 
 if typing.TYPE_CHECKING:  # pragma: no cover
@@ -132,7 +135,12 @@ class ImmersedForcing:
         edges = [np.linalg.norm(verts[:, i] - verts[:, j], axis=1)
                  for i in range(verts.shape[1]) for j in range(i)]
         self.cell_size = np.max(edges, axis=0)        # longest edge h_K
-        self._tree = compat.bounding_box_tree(mesh, entities=np.arange(self.num_cells_owned))
+        # the probes' cells, and the velocity there (dolfinx's eval if not P1/P2 on affine cells)
+        self._locator = CellLocator(verts[:self.num_cells_owned])
+        family, degree, _ = compat.element_family_degree(V)
+        self._probe = (LagrangeProbe.build(self._locator, verts[:self.num_cells_owned],
+                                           self.cell_nodes, self.node_x, degree)
+                       if family == "P" else None)
 
         # eq. (7): per-cell moments of s and of u, tested with DG0 (compiled once)
         x = ufl.SpatialCoordinate(mesh)
@@ -420,10 +428,14 @@ class ImmersedForcing:
             comm.Allgatherv(local.ravel(), [pts.ravel(), np.array(counts) * 3])
         vals = np.zeros((total, gdim + 1))
         if total:
-            cells = compat.colliding_cells(self.mesh, self._tree, pts)
+            cells = self._locator.locate(pts)
             hit = np.flatnonzero(cells >= 0)
             if len(hit):
-                vals[hit, :gdim] = compat.evaluate(u, pts[hit], cells[hit])[:, :gdim]
+                if self._probe is not None:
+                    at = self._probe.values(u.x.array.reshape(-1, self.bs), pts[hit], cells[hit])
+                else:
+                    at = compat.evaluate(u, pts[hit], cells[hit])
+                vals[hit, :gdim] = at[:, :gdim]
                 vals[hit, gdim] = 1.0
         if comm.size > 1:
             summed = np.zeros_like(vals)
@@ -438,8 +450,8 @@ class ImmersedForcing:
                         bset: BodySet | None = None, probe_owner: np.ndarray | None = None,
                         h_body: np.ndarray | None = None) -> np.ndarray:
         """True where a point is outside every body (in the fluid as far as bodies go):
-        the points within each body's bounding radius of its centre (a k-d tree of the
-        points), tested with its signed distance.  Given the body each probe belongs to
+        the points within each body's bounding radius of its centre
+        (``fdfem.ib.proximity``), tested with its signed distance.  Given the body each probe belongs to
         (``probe_owner``) and the bodies' cell sizes (``h_body``), a probe closer than
         h_b to another body b is not fluid either: it would read b's u_ib, which was
         reconstructed from probes in this body's band, an explicit loop between the two
@@ -449,18 +461,12 @@ class ImmersedForcing:
         ok = np.ones(len(points), dtype=bool)
         if not len(points) or not len(bodies):
             return ok
-        from scipy.spatial import cKDTree
         bset = bset if bset is not None else self._body_set(bodies)
         margin = (np.zeros(len(bodies)) if h_body is None or probe_owner is None
                   else np.asarray(h_body, float))
         radius = bset.attribute("bounding_radius") + margin
         centres = bset.position[:, :self.gdim]
-        lists = cKDTree(points).query_ball_point(centres, r=radius * (1.0 + 1e-9) + 1e-300)
-        owner = np.repeat(np.arange(len(bodies)), [len(x) for x in lists])
-        near = np.concatenate([np.asarray(x, np.int64) for x in lists] + [_NONE])
-        # the same test as body by body: |x - c| <= bounding radius (+ margin)
-        close = np.linalg.norm(points[near] - centres[owner], axis=1) <= radius[owner]
-        near, owner = near[close], owner[close]
+        near, owner = points_within(points, centres, radius)    # |x - c| <= radius
         limit = np.zeros(len(near))
         if probe_owner is not None and len(probe_owner):
             other = probe_owner[near] != owner
@@ -475,7 +481,13 @@ class ImmersedForcing:
     def _rigid_motion(self, bodies: typing.Sequence[BodyState]) -> tuple[np.ndarray, np.ndarray]:
         """Velocities (N, gdim) and angular velocities ((N,) in 2D, (N, 3) in 3D)."""
         g = self.gdim
-        velocity = np.array([np.asarray(b.velocity, float)[:g] for b in bodies]).reshape(-1, g)
+        try:      # the common case in one array each: equal lengths, scalar omega in 2D
+            velocity = np.array([b.velocity for b in bodies], float).reshape(len(bodies), -1)[:, :g]
+            omega = np.array([b.angular_velocity for b in bodies], float)
+            if (omega.ndim == 1 and g == 2) or (omega.shape[1:] == (3,) and g == 3):
+                return velocity, omega
+        except ValueError:
+            velocity = np.array([np.asarray(b.velocity, float)[:g] for b in bodies]).reshape(-1, g)
         omega = np.array([angular_part(b.angular_velocity, g) for b in bodies])
         return velocity, omega.reshape(-1) if g == 2 else omega.reshape(-1, 3)
 

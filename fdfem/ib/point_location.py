@@ -1,0 +1,226 @@
+"""Which local cell holds each point: the probe points of eqs (3) and (4).
+
+The forcing evaluates the fluid velocity at two probes per interface node outside
+the body, some 4000 points per step with 50 disks.  dolfinx's bounding-box tree
+(``compute_collisions`` + ``compute_colliding_cells``) located them in 6 of the 16 ms
+that u_ib took per step (issue 8); most of it is the per-call work of building the
+candidate adjacency lists.  Here the cells' bounding boxes are binned once into a
+uniform grid of buckets (about one cell per bucket), and a point is tested against the
+cells of its bucket only, with its barycentric coordinates (the inverse affine maps
+are computed once): one numba loop over the points.
+
+A point is in a cell when each of its barycentric coordinates is >= -``tolerance``
+(1e-12: above the round-off of the affine pull-back, so that a point on a shared edge
+is in both cells; dolfinx 0.5.2 does not find a point even 1e-13 outside the mesh
+either, its boxes are not padded); of several cells (a point on a shared edge or
+vertex) the first of its bucket is returned: a continuous field has the same
+value in each, up to round-off.  Simplices
+only (affine cells).  No dolfinx.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["CellLocator"]
+
+
+@numba.njit(cache=True)
+def _bin_boxes(lo_idx: np.ndarray, hi_idx: np.ndarray, strides: np.ndarray,
+               num_buckets: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR (offsets, cells) of the buckets each cell's box [lo_idx, hi_idx] covers."""
+    ncells, dim = lo_idx.shape
+    counts = np.zeros(num_buckets + 1, np.int64)
+    idx = np.zeros(dim, np.int64)
+    for pass_ in range(2):
+        if pass_ == 1:
+            for b in range(num_buckets):
+                counts[b + 1] += counts[b]
+            cells = np.empty(counts[num_buckets], np.int64)
+            fill = counts[:num_buckets].copy()
+        for c in range(ncells):
+            for k in range(dim):
+                idx[k] = lo_idx[c, k]
+            while True:
+                b = 0
+                for k in range(dim):
+                    b += idx[k] * strides[k]
+                if pass_ == 0:
+                    counts[b + 1] += 1
+                else:
+                    cells[fill[b]] = c
+                    fill[b] += 1
+                # next bucket of the box (the last axis fastest)
+                k = dim - 1
+                while k >= 0:
+                    idx[k] += 1
+                    if idx[k] <= hi_idx[c, k]:
+                        break
+                    idx[k] = lo_idx[c, k]
+                    k -= 1
+                if k < 0:
+                    break
+    return counts, cells
+
+
+@numba.njit(cache=True)
+def _locate(points: np.ndarray, origin: np.ndarray, size: float, shape: np.ndarray,
+            strides: np.ndarray, offsets: np.ndarray, bucket_cells: np.ndarray,
+            v0: np.ndarray, inv: np.ndarray, tolerance: float) -> np.ndarray:
+    """For each point the first cell of its bucket that contains it, or -1."""
+    n, dim = points.shape
+    out = np.full(n, -1, np.int32)
+    xi = np.zeros(dim)
+    for p in range(n):
+        b = 0
+        inside = True
+        for k in range(dim):
+            i = int(np.floor((points[p, k] - origin[k]) / size))
+            if i < 0 or i >= shape[k]:
+                inside = False
+                break
+            b += i * strides[k]
+        if not inside:
+            continue
+        for j in range(offsets[b], offsets[b + 1]):
+            c = bucket_cells[j]
+            total = 0.0
+            ok = True
+            for r in range(dim):
+                s = 0.0
+                for k in range(dim):
+                    s += inv[c, r, k] * (points[p, k] - v0[c, k])
+                xi[r] = s
+                total += s
+                if s < -tolerance:
+                    ok = False
+            if ok and 1.0 - total >= -tolerance:
+                out[p] = c
+                break
+    return out
+
+
+class CellLocator:
+    """Point location in a fixed set of simplex cells (the owned cells of a rank)."""
+
+    def __init__(self, vertices: np.ndarray, tolerance: float = 1e-12) -> None:
+        """``vertices`` (ncells, dim + 1, dim): the cells' vertex coordinates."""
+        verts = np.asarray(vertices, float)
+        self.num_cells, nv, self.dim = verts.shape
+        dim = self.dim
+        self.tolerance = float(tolerance)
+        self.v0 = np.ascontiguousarray(verts[:, 0, :])
+        jac = np.transpose(verts[:, 1:, :] - verts[:, :1, :], (0, 2, 1))     # columns: edges
+        self.inv = np.ascontiguousarray(np.linalg.inv(jac)) if self.num_cells else np.zeros((0, dim, dim))
+        lo = verts.min(axis=1) if self.num_cells else np.zeros((0, dim))
+        hi = verts.max(axis=1) if self.num_cells else np.zeros((0, dim))
+        pad = 1e-9 * (np.max(hi - lo) if self.num_cells else 1.0)
+        lo, hi = lo - pad, hi + pad
+        self.origin = lo.min(axis=0) if self.num_cells else np.zeros(dim)
+        extent = (hi.max(axis=0) - self.origin) if self.num_cells else np.ones(dim)
+        # about one cell per bucket: the mean box edge
+        self.size = float(np.mean(hi - lo)) if self.num_cells else 1.0
+        self.shape = np.maximum(np.ceil(extent / self.size).astype(np.int64), 1)
+        self.strides = np.ones(dim, np.int64)
+        for k in range(dim - 2, -1, -1):
+            self.strides[k] = self.strides[k + 1] * self.shape[k + 1]
+        lo_idx = np.clip(np.floor((lo - self.origin) / self.size).astype(np.int64), 0, self.shape - 1)
+        hi_idx = np.clip(np.floor((hi - self.origin) / self.size).astype(np.int64), 0, self.shape - 1)
+        self.offsets, self.cells = _bin_boxes(lo_idx, hi_idx, self.strides, int(np.prod(self.shape)))
+
+    def locate(self, points: np.ndarray) -> np.ndarray:
+        """(n,) int32: a cell containing each point (n, >= dim), -1 where none does."""
+        pts = np.ascontiguousarray(np.asarray(points, float).reshape(len(points), -1)[:, :self.dim])
+        if len(pts) == 0 or self.num_cells == 0:
+            return np.full(len(pts), -1, np.int32)
+        return _locate(pts, self.origin, self.size, self.shape, self.strides, self.offsets,
+                       self.cells, self.v0, self.inv, self.tolerance)
+
+
+# the edges of the reference simplex in the order of their dofs (basix/DOLFINx numbering)
+_EDGES = {2: ((1, 2), (0, 2), (0, 1)), 3: ((2, 3), (1, 3), (1, 2), (0, 3), (0, 2), (0, 1))}
+
+
+def lagrange_nodes(vertices: np.ndarray, degree: int) -> np.ndarray | None:
+    """The nodes (ncells, ndofs, dim) of the P1 or P2 Lagrange element on simplex cells
+    (vertices (ncells, dim + 1, dim)), in the element's dof order: the vertices, then the
+    edge midpoints; None for other degrees."""
+    verts = np.asarray(vertices, float)
+    if degree == 1:
+        return verts
+    if degree == 2 and verts.shape[2] in _EDGES:
+        mids = [0.5 * (verts[:, a] + verts[:, b]) for a, b in _EDGES[verts.shape[2]]]
+        return np.concatenate([verts, np.stack(mids, axis=1)], axis=1)
+    return None
+
+
+@numba.njit(cache=True)
+def _evaluate(points: np.ndarray, cells: np.ndarray, v0: np.ndarray, inv: np.ndarray,
+              cell_nodes: np.ndarray, values: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """sum_k phi_k(x) u_k of P1 (no ``edges``) or P2 fields at points in given cells,
+    the basis in barycentric coordinates l: l_i (P1); l_i (2 l_i - 1) at the vertices and
+    4 l_a l_b at the edge (a, b) (P2)."""
+    n, dim = points.shape
+    bs = values.shape[1]
+    out = np.zeros((n, bs))
+    lam = np.empty(dim + 1)
+    quadratic = len(edges) > 0
+    for p in range(n):
+        c = cells[p]
+        total = 0.0
+        for r in range(dim):
+            s = 0.0
+            for k in range(dim):
+                s += inv[c, r, k] * (points[p, k] - v0[c, k])
+            lam[r + 1] = s
+            total += s
+        lam[0] = 1.0 - total
+        for i in range(dim + 1):
+            phi = lam[i] * (2.0 * lam[i] - 1.0) if quadratic else lam[i]
+            node = cell_nodes[c, i]
+            for j in range(bs):
+                out[p, j] += phi * values[node, j]
+        for e in range(len(edges)):
+            phi = 4.0 * lam[edges[e, 0]] * lam[edges[e, 1]]
+            node = cell_nodes[c, dim + 1 + e]
+            for j in range(bs):
+                out[p, j] += phi * values[node, j]
+    return out
+
+
+class LagrangeProbe:
+    """Values of a P1 or P2 Lagrange field at located points (:class:`CellLocator`),
+    without dolfinx: the probes of eqs (3)-(4) took 2 ms per step in ``Function.eval``
+    with 50 disks.  Built only when the space's node coordinates are the Lagrange nodes
+    of the affine cells in the expected order (checked: :meth:`build` returns None
+    otherwise, and the caller evaluates with dolfinx)."""
+
+    def __init__(self, locator: CellLocator, cell_nodes: np.ndarray, degree: int) -> None:
+        self.locator = locator
+        self.cell_nodes = np.ascontiguousarray(cell_nodes, np.int64)
+        dim = locator.dim
+        self.edges = (np.array(_EDGES[dim], np.int64) if degree == 2
+                      else np.zeros((0, 2), np.int64))
+
+    @classmethod
+    def build(cls, locator: CellLocator, vertices: np.ndarray, cell_nodes: np.ndarray,
+              node_x: np.ndarray, degree: int) -> "LagrangeProbe | None":
+        """A probe for the field whose nodes ``node_x`` (nnodes, dim) the cells (vertices
+        (ncells, dim + 1, dim), the locator's) reference through ``cell_nodes``
+        (ncells, ndofs), or None if they are not the P1/P2 nodes of those cells."""
+        nodes = lagrange_nodes(vertices, degree)
+        cell_nodes = np.asarray(cell_nodes)[:len(vertices)]
+        if nodes is None or nodes.shape[:2] != cell_nodes.shape:
+            return None
+        scale = float(np.max(np.abs(nodes))) if nodes.size else 1.0
+        if nodes.size and np.max(np.abs(np.asarray(node_x)[cell_nodes] - nodes)) > 1e-10 * scale:
+            return None
+        return cls(locator, cell_nodes, degree)
+
+    def values(self, values: np.ndarray, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """(n, bs): the field with node values ``values`` (nnodes, bs) at ``points``
+        (n, >= dim) in ``cells`` (n,), which contain them."""
+        dim = self.locator.dim
+        pts = np.ascontiguousarray(np.asarray(points, float).reshape(len(points), -1)[:, :dim])
+        return _evaluate(pts, np.asarray(cells, np.int64), self.locator.v0, self.locator.inv,
+                         self.cell_nodes, np.ascontiguousarray(values, float), self.edges)
