@@ -4,9 +4,8 @@ Built once per mesh by :class:`fdfem.ib.colour.ColourField`, queried per body an
 so that the colour function only visits the cells near each body."""
 from __future__ import annotations
 
+import numba
 import numpy as np
-
-from fdfem.ib.body_set import ranges
 
 __all__ = ["CellIndex"]
 
@@ -62,30 +61,72 @@ class CellIndex:
 
     def query_many(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`query` of N boxes (N, dim) at once: (cells, box), the cells of box 0,
-        then of box 1, ..., each in the order ``query`` gives them."""
-        lo, hi = np.atleast_2d(lo), np.atleast_2d(hi)
+        then of box 1, ..., each in the order ``query`` gives them (one numba loop over
+        the boxes' buckets: the colour function asks every step for all bodies)."""
+        lo = np.ascontiguousarray(np.atleast_2d(lo), float)
+        hi = np.ascontiguousarray(np.atleast_2d(hi), float)
         none = np.zeros(0, dtype=np.int64)
         if len(self.centroids) == 0 or len(lo) == 0:
             return none, none
-        a = np.floor((lo - self.r_max - self.origin) / self.size).astype(np.int64)
-        b = np.floor((hi + self.r_max - self.origin) / self.size).astype(np.int64)
-        hit = ~(np.any(b < 0, axis=1) | np.any(a >= self.nb, axis=1))
-        a, b = np.clip(a, 0, self.nb - 1), np.clip(b, 0, self.nb - 1)
-        # one contiguous run of buckets per box and index of all but the last axis
-        box = np.flatnonzero(hit)
-        rows = np.zeros((len(box), 0), dtype=np.int64)
-        for k in range(self.dim - 1):      # the rows of each box, the first axes slowest
-            n_k = b[box, k] - a[box, k] + 1
-            rep = np.repeat(np.arange(len(box)), n_k)
-            within = np.arange(len(rep)) - np.repeat(np.cumsum(n_k) - n_k, n_k)
-            rows = np.column_stack([rows[rep], a[box[rep], k] + within])
-            box = box[rep]
-        first = self._ids(np.column_stack([rows, a[box, -1]]))
-        last = self._ids(np.column_stack([rows, b[box, -1]]))
-        starts, stops = self.offsets[first], self.offsets[last + 1]
-        cells = self.order[ranges(starts, stops)]
-        owner = np.repeat(box, stops - starts)
-        c = self.centroids[cells]
-        gap = np.linalg.norm(c - np.clip(c, lo[owner], hi[owner]), axis=1)
-        keep = gap <= self.radii[cells]
-        return cells[keep], owner[keep]
+        return _query_boxes(lo, hi, self.r_max, np.asarray(self.origin, float),
+                            np.asarray(self.size, float), self.nb, self.offsets, self.order,
+                            np.ascontiguousarray(self.centroids, float),
+                            np.ascontiguousarray(self.radii, float))
+
+
+@numba.njit(cache=True)
+def _query_boxes(lo: np.ndarray, hi: np.ndarray, r_max: float, origin: np.ndarray,
+                 size: np.ndarray, nb: np.ndarray, offsets: np.ndarray, order: np.ndarray,
+                 centroids: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cells of each box [lo, hi] whose centroid lies within its circumradius of the
+    box, box by box, the buckets in index order (the last axis fastest) and the cells
+    of a bucket in ``order``: the order of :meth:`CellIndex.query`."""
+    n, dim = lo.shape
+    strides = np.ones(dim, np.int64)
+    for k in range(dim - 2, -1, -1):
+        strides[k] = strides[k + 1] * nb[k + 1]
+    a = np.empty(dim, np.int64)
+    b = np.empty(dim, np.int64)
+    idx = np.empty(dim, np.int64)
+    cells = np.empty(1024, np.int64)
+    boxes = np.empty(1024, np.int64)
+    count = 0
+    for q in range(n):
+        miss = False
+        for k in range(dim):
+            first = int(np.floor((lo[q, k] - r_max - origin[k]) / size[k]))
+            last = int(np.floor((hi[q, k] + r_max - origin[k]) / size[k]))
+            if last < 0 or first >= nb[k]:
+                miss = True
+            a[k] = min(max(first, 0), nb[k] - 1)
+            b[k] = min(max(last, 0), nb[k] - 1)
+            idx[k] = a[k]
+        if miss:
+            continue
+        while True:
+            bucket = 0
+            for k in range(dim):
+                bucket += idx[k] * strides[k]
+            for j in range(offsets[bucket], offsets[bucket + 1]):
+                c = order[j]
+                s = 0.0
+                for k in range(dim):
+                    d = centroids[c, k] - min(max(centroids[c, k], lo[q, k]), hi[q, k])
+                    s += d * d
+                if np.sqrt(s) <= radii[c]:
+                    if count == len(cells):
+                        cells = np.concatenate((cells, np.empty(count, np.int64)))
+                        boxes = np.concatenate((boxes, np.empty(count, np.int64)))
+                    cells[count] = c
+                    boxes[count] = q
+                    count += 1
+            k = dim - 1
+            while k >= 0:
+                idx[k] += 1
+                if idx[k] <= b[k]:
+                    break
+                idx[k] = a[k]
+                k -= 1
+            if k < 0:
+                break
+    return cells[:count], boxes[:count]

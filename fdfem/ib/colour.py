@@ -38,7 +38,7 @@ from fdfem.shapes.pose import Pose
 
 log = get_logger(__name__)
 
-__all__ = ["ColourField", "BodyCells", "BodyOutsideDomain", "subcell_weights", "check_resolution"]
+__all__ = ["ColourField", "BodyCells", "AllBodyCells", "BodyOutsideDomain", "subcell_weights", "check_resolution"]
 
 
 class BodyOutsideDomain(ConfigError):
@@ -59,6 +59,28 @@ class BodyCells:
     interface_cells: np.ndarray     # 0 < lambda < 1
     lam: np.ndarray                 # lambda of this body on interface_cells
     name: str = ""
+
+
+@dataclass
+class AllBodyCells:
+    """The :class:`BodyCells` of all bodies concatenated, body by body: what the
+    forcing (eqs 3-5) and eq. (7) loop over, without a Python loop over the bodies."""
+    internal: np.ndarray            # internal cells (int64)
+    internal_owner: np.ndarray      # their body
+    interface: np.ndarray           # interface cells (int64)
+    interface_owner: np.ndarray     # their body
+    lam: np.ndarray                 # lambda of its body on each interface cell
+
+    @classmethod
+    def of(cls, cells: Sequence[BodyCells]) -> "AllBodyCells":
+        """From the per-body lists (``ColourField.update``'s result)."""
+        none = [np.zeros(0, np.int64)]
+        n = len(cells)
+        return cls(internal=np.concatenate([np.asarray(c.internal_cells, np.int64) for c in cells] + none),
+                   internal_owner=np.repeat(np.arange(n), [len(c.internal_cells) for c in cells]),
+                   interface=np.concatenate([np.asarray(c.interface_cells, np.int64) for c in cells] + none),
+                   interface_owner=np.repeat(np.arange(n), [len(c.interface_cells) for c in cells]),
+                   lam=np.concatenate([np.asarray(c.lam, float) for c in cells] + [np.zeros(0)]))
 
 
 def subcell_weights(n: int, dim: int) -> np.ndarray:
@@ -168,6 +190,7 @@ class ColourField:
         self._tree = None
         self._resolution_checked: set[str] = set()
         self.cells: list[BodyCells] = []     # the last update's cells, per body
+        self.all_cells = AllBodyCells.of([])  # and concatenated
         self._groups = ShapeGroups()         # the bodies' geometry groups (fdfem.ib.body_set)
 
     # -- per step ---------------------------------------------------------------------
@@ -183,24 +206,22 @@ class ColourField:
         bodyset = BodySet.from_poses(pairs, self._groups)
         lo, hi = bodyset.world_aabbs() if pairs else (np.zeros((0, self.dim)),) * 2
         self._check_inside(pairs, lo, hi)
-        result = self._body_cells(bodyset, lo, hi)
-        total = np.zeros(len(self.centroids))
-        if result:
-            # per body its internal cells (+1), then its interface cells (+lambda)
-            cells = np.concatenate([a for c in result for a in (c.internal_cells, c.interface_cells)])
-            values = np.concatenate([a for c in result
-                                     for a in (np.ones(len(c.internal_cells)), c.lam)])
-            np.add.at(total, cells, values)
+        result, flat = self._body_cells(bodyset, lo, hi)
+        # the interface lambdas summed body by body, clipped to 1; 1 in internal cells
+        total = np.minimum(np.bincount(flat.interface, weights=flat.lam,
+                                       minlength=len(self.centroids)), 1.0)
+        total[flat.internal] = 1.0
         self._check_resolution(pairs, result)
-        self.cells = result
-        total = np.minimum(total, 1.0)
+        self.cells, self.all_cells = result, flat
         self.lam.x.array[self._dofs[:len(total)]] = total
         self.indicator.x.array[self._dofs[:len(total)]] = np.ceil(total)
         return result
 
-    def _body_cells(self, bodies: BodySet, lo: np.ndarray, hi: np.ndarray) -> list[BodyCells]:
-        """The cells of every body: candidates near its world box, internal where the
-        centroid is deeper than its circumradius, sampled where the surface may cut."""
+    def _body_cells(self, bodies: BodySet, lo: np.ndarray,
+                    hi: np.ndarray) -> tuple[list[BodyCells], AllBodyCells]:
+        """The cells of every body, per body and concatenated: candidates near its world
+        box, internal where the centroid is deeper than its circumradius, sampled where
+        the surface may cut."""
         cand, owner = self.index.query_many(lo, hi)
         d = bodies.signed_distance(self.centroids[cand], owner)
         reach = self.radii[cand] + bodies.attribute("sdf_tolerance")[owner]
@@ -213,22 +234,29 @@ class ColourField:
         # internal: (inside, cut and full) sorted per body; interface: in candidate order
         keys = np.sort(np.concatenate([owner[inside] * ncells + cand[inside],
                                        owner[cut][full] * ncells + cand[cut][full]]))
-        split_int = np.searchsorted(keys, np.arange(1, n) * ncells)
-        internal = np.split(keys % ncells, split_int)
-        if_owner = owner[cut][part]
-        split_if = np.searchsorted(if_owner, np.arange(1, n))
-        interface = np.split(cand[cut][part], split_if)
-        lams = np.split(lam[part], split_if)
-        return [BodyCells(internal_cells=internal[b], interface_cells=interface[b], lam=lams[b],
-                          name=shape.name) for b, shape in enumerate(bodies.shapes)]
+        int_at = np.searchsorted(keys, np.arange(n + 1) * ncells).tolist()
+        internal = keys % ncells
+        if_at = np.searchsorted(owner[cut][part], np.arange(n + 1)).tolist()
+        interface, lam_if = cand[cut][part], lam[part]
+        per_body = [BodyCells(internal_cells=internal[int_at[b]:int_at[b + 1]],
+                              interface_cells=interface[if_at[b]:if_at[b + 1]],
+                              lam=lam_if[if_at[b]:if_at[b + 1]], name=shape.name)
+                    for b, shape in enumerate(bodies.shapes)]
+        return per_body, AllBodyCells(internal=internal, internal_owner=keys // ncells,
+                                      interface=interface, interface_owner=owner[cut][part],
+                                      lam=lam_if)
 
     def _cut_fraction(self, bodies: BodySet, cells: np.ndarray, owner: np.ndarray) -> np.ndarray:
         """lambda of candidate cells, each of body ``owner`` (eq. (10) or sub-cell sampling)."""
         if len(cells) == 0:
             return np.zeros(0)
-        nv = self.dim + 1
-        verts = self.cell_vertices[cells]
-        sd = bodies.signed_distance(verts.reshape(-1, self.dim), np.repeat(owner, nv)).reshape(len(cells), -1)
+        nv, d = self.dim + 1, self.dim
+        # the vertices in their body's frame, once: the sub-cell samples are their
+        # barycentric combinations there (the map to the body frame is affine)
+        vertex_body = np.repeat(owner, nv)
+        verts = bodies.to_body(self.cell_vertices[cells].reshape(-1, d), vertex_body)
+        sd = bodies.signed_distance_body(verts, vertex_body).reshape(len(cells), -1)
+        verts = verts.reshape(len(cells), nv, d)
         lam_v = (sd < 0.0).mean(axis=1)                              # eq. (10)
         if self.config.colour_function == "vertex":
             # cut cells without a vertex on the other side: sub-cell fraction
@@ -248,14 +276,14 @@ class ColourField:
 
     def _sample(self, bodies: BodySet, verts: np.ndarray, owner: np.ndarray,
                 weights: np.ndarray) -> np.ndarray:
-        """Fraction of the sub-simplex centroids of each cell inside its body."""
+        """Fraction of the sub-simplex centroids of each cell inside its body (``verts``:
+        the cells' vertices in their body's frame)."""
         s = len(weights)
         out = np.empty(len(verts))
         step = max(1, (1 << 20) // s)
         for a in range(0, len(verts), step):
             pts = np.matmul(weights, verts[a:a + step]).reshape(-1, self.dim)   # (k, s, d)
-            body = np.repeat(owner[a:a + step], s)
-            inside = bodies.contains_body(bodies.to_body(pts, body), body)
+            inside = bodies.contains_body(pts, np.repeat(owner[a:a + step], s))
             out[a:a + step] = inside.reshape(-1, s).mean(axis=1)
         return out
 

@@ -53,6 +53,7 @@ from mpi4py import MPI
 
 from fdfem import compat
 from fdfem.ib.body_set import BodySet, ShapeGroups, sum_by_body
+from fdfem.ib.colour import AllBodyCells
 from fdfem.ib.point_location import CellLocator, LagrangeProbe
 from fdfem.ib.proximity import points_within
 from fdfem.ib.reconstruction import BodyState, angular_part, interface_velocity, rigid_velocity_at
@@ -205,11 +206,10 @@ class ImmersedForcing:
         n = len(bodies)
         bset = self._body_set(bodies)
         velocity, omega = self._rigid_motion(bodies)
-        internal = np.concatenate([np.asarray(c.internal_cells, np.int64) for c in cells] + [_NONE])
-        interface = np.concatenate([np.asarray(c.interface_cells, np.int64) for c in cells] + [_NONE])
-        owner_int = np.repeat(np.arange(n), [len(c.internal_cells) for c in cells])
-        owner_if = np.repeat(np.arange(n), [len(c.interface_cells) for c in cells])
-        lam_if = np.concatenate([np.asarray(c.lam, dtype=float) for c in cells] + [np.zeros(0)])
+        flat = (self.colour.all_cells if cells is getattr(self.colour, "cells", None)
+                else AllBodyCells.of(cells))
+        internal, owner_int = flat.internal, flat.internal_owner
+        interface, owner_if, lam_if = flat.interface, flat.interface_owner, flat.lam
 
         # body-wise cell size -> probe distance delta (one reduction for all bodies)
         h_local = np.zeros(n + 1)

@@ -32,12 +32,16 @@ def _pairs(points: np.ndarray, centres: np.ndarray, radius: np.ndarray, origin: 
             i = int((points[p, k] - origin[k]) / size)
             b += min(max(i, 0), shape[k] - 1) * strides[k]
         bucket[p] = b
-    order = np.argsort(bucket, kind="mergesort")
     offsets = np.zeros(nb + 1, np.int64)
     for p in range(n):
         offsets[bucket[p] + 1] += 1
     for b in range(nb):
         offsets[b + 1] += offsets[b]
+    order = np.empty(n, np.int64)          # the points bucket by bucket (a counting sort)
+    fill = offsets[:nb].copy()
+    for p in range(n):
+        order[fill[bucket[p]]] = p
+        fill[bucket[p]] += 1
     lo = np.empty(dim, np.int64)
     hi = np.empty(dim, np.int64)
     idx = np.empty(dim, np.int64)
