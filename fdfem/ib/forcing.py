@@ -54,6 +54,8 @@ from mpi4py import MPI
 from fdfem import compat
 from fdfem.ib.body_set import BodySet, ShapeGroups, sum_by_body
 from fdfem.ib.colour import AllBodyCells
+from fdfem.ib.force_moments import ForceMoments
+from fdfem.ib.forced_nodes import body_nodes
 from fdfem.ib.point_location import CellLocator, LagrangeProbe
 from fdfem.ib.proximity import points_within
 from fdfem.ib.reconstruction import BodyState, angular_part, interface_velocity, rigid_velocity_at
@@ -127,6 +129,7 @@ class ImmersedForcing:
         # the cells on boundaries with an imposed velocity are not forced (_release_boundary)
         self.bs = V.dofmap.index_map_bs
         self.cell_nodes = compat.cell_dof_layout(V)[0]
+        self._cell_nodes = np.ascontiguousarray(self.cell_nodes, np.int64)
         self.released_nodes = self._cells_around(
             _NONE if constrained_nodes is None else constrained_nodes)
         self.released_slip = [(self._cells_around(n), int(axis)) for n, axis in slip_nodes]
@@ -142,6 +145,10 @@ class ImmersedForcing:
         self._probe = (LagrangeProbe.build(self._locator, verts[:self.num_cells_owned],
                                            self.cell_nodes, self.node_x, degree)
                        if family == "P" else None)
+        # eq. (7) on the forcing cells alone (the forms below, assembled, if not P1/P2)
+        self.moments = (ForceMoments.build(verts[:self.num_cells_owned], self.cell_nodes,
+                                           self.node_x, degree) if family == "P" else None)
+        self._chi_dofs = compat.dg0_cell_dofs(self.chi.function_space)
 
         # eq. (7): per-cell moments of s and of u, tested with DG0 (compiled once)
         x = ufl.SpatialCoordinate(mesh)
@@ -219,14 +226,9 @@ class ImmersedForcing:
         h_body = h_body[:-1]
 
         # the nodes of each body's internal cells, and those of its interface cells that
-        # are not among them (sorted per body), as keys body * num_nodes + node
-        nn = max(self.num_nodes, 1)
-        npc = self.cell_nodes.shape[1]
-        key_int = np.unique(np.repeat(owner_int, npc) * nn + self.cell_nodes[internal].ravel())
-        key_if = np.unique(np.repeat(owner_if, npc) * nn + self.cell_nodes[interface].ravel())
-        key_if = key_if[~np.isin(key_if, key_int, assume_unique=True)]
-        b_int, n_int = key_int // nn, key_int % nn
-        b_if, n_if = key_if // nn, key_if % nn
+        # are not among them (sorted per body)
+        b_int, n_int, b_if, n_if = body_nodes(internal, owner_int, interface, owner_if,
+                                              self._cell_nodes, self.num_nodes, n)
         X = self.node_x[n_if]
         xb = bset.to_body(X, b_if)
         d = bset.signed_distance_body(xb, b_if)
@@ -519,8 +521,15 @@ class ImmersedForcing:
             self._u.x.array[:] = u_fluid.x.array
         g = self.gdim
         nrot = 1 if g == 2 else 3
-        rows = self.force_cell_rows(self._moment_form, self._moment_vec, self._cell_dof,
-                                    self.num_moments)
+        if self.moments is not None:
+            bs = self.bs
+            rows = self.moments.penalty_rows(
+                self._force_cells, self.chi_per_cell(), self.weight.x.array.reshape(-1, bs),
+                self._target.x.array.reshape(-1, bs), self._u.x.array.reshape(-1, bs),
+                float(self.gamma.value) / float(self.dt.value))
+        else:
+            rows = self.force_cell_rows(self._moment_form, self._moment_vec, self._cell_dof,
+                                        self.num_moments)
         rows[:, g + nrot:] *= self._force_lam[:, None]        # lambda u: the internal momentum
         total = self.body_totals(rows)
         rho = self.density
@@ -534,8 +543,19 @@ class ImmersedForcing:
         F = rho * total[:, :g] + dmom[:, :g]
         T = rho * total[:, g:g + nrot] + dmom[:, g:]
         if bodies is not None:                 # about each body's centre
-            T = self.about_centres(np.array([np.resize(b.centre, 3) for b in bodies]), F, T)
+            centres = np.zeros((len(bodies), 3))
+            centres[:, :g] = np.array([b.centre[:g] for b in bodies]).reshape(len(bodies), g)
+            T = self.about_centres(centres, F, T)
         return list(zip(F, T))
+
+    @property
+    def force_cells(self) -> np.ndarray:
+        """The owned forcing cells of the last update (eq. (7)), each of one body."""
+        return self._force_cells
+
+    def chi_per_cell(self) -> np.ndarray:
+        """chi = ceil(lambda) (eq. (2)) of every local cell, by cell index."""
+        return self.chi.x.array[self._chi_dofs]
 
     def force_cell_rows(self, form: fem.Form, vec, cell_dof: np.ndarray, width: int) -> np.ndarray:
         """Assemble ``form``, tested with a DG0 space of ``width`` components, into ``vec``

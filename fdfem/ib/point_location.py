@@ -1,28 +1,29 @@
-"""Which local cell holds each point: the probe points of eqs (3) and (4).
+"""Which local cell holds each point, and a P1/P2 field's value there: the probes of
+eqs (3) and (4).
 
 The forcing evaluates the fluid velocity at two probes per interface node outside
-the body, some 4000 points per step with 50 disks.  dolfinx's bounding-box tree
+the body, some 5700 points per step with 50 disks.  dolfinx's bounding-box tree
 (``compute_collisions`` + ``compute_colliding_cells``) located them in 6 of the 16 ms
-that u_ib took per step (issue 8); most of it is the per-call work of building the
-candidate adjacency lists.  Here the cells' bounding boxes are binned once into a
-uniform grid of buckets (about one cell per bucket), and a point is tested against the
-cells of its bucket only, with its barycentric coordinates (the inverse affine maps
-are computed once): one numba loop over the points.
+that u_ib took per step (issue 8), ``Function.eval`` took 2 more.  Here the cells'
+bounding boxes are binned once into a uniform grid of buckets (about one cell per
+bucket), and a point is tested against the cells of its bucket only, with its
+barycentric coordinates (the inverse affine maps are computed once): one numba loop
+over the points; a P1 or P2 Lagrange field is then summed from its basis in those
+coordinates (:class:`LagrangeProbe`).
 
 A point is in a cell when each of its barycentric coordinates is >= -``tolerance``
 (1e-12: above the round-off of the affine pull-back, so that a point on a shared edge
 is in both cells; dolfinx 0.5.2 does not find a point even 1e-13 outside the mesh
 either, its boxes are not padded); of several cells (a point on a shared edge or
-vertex) the first of its bucket is returned: a continuous field has the same
-value in each, up to round-off.  Simplices
-only (affine cells).  No dolfinx.
+vertex) the first of its bucket is returned: a continuous field has the same value in
+each, up to round-off.  Simplices only (affine cells).  No dolfinx.
 """
 from __future__ import annotations
 
 import numba
 import numpy as np
 
-__all__ = ["CellLocator"]
+__all__ = ["CellLocator", "LagrangeProbe", "lagrange_nodes", "lagrange_basis", "is_lagrange_layout"]
 
 
 @numba.njit(cache=True)
@@ -154,6 +155,33 @@ def lagrange_nodes(vertices: np.ndarray, degree: int) -> np.ndarray | None:
     return None
 
 
+def lagrange_basis(bary: np.ndarray, degree: int) -> np.ndarray:
+    """The P1 or P2 basis (n, ndofs) at points of barycentric coordinates (n, dim + 1),
+    in the element's dof order: l_i (P1); l_i (2 l_i - 1), then 4 l_a l_b on the edges (P2)."""
+    lam = np.asarray(bary, float)
+    if degree == 1:
+        return lam.copy()
+    edges = _EDGES[lam.shape[1] - 1]
+    return np.column_stack([lam * (2.0 * lam - 1.0)] + [4.0 * lam[:, a] * lam[:, b] for a, b in edges])
+
+
+def is_lagrange_layout(vertices: np.ndarray, cell_nodes: np.ndarray, node_x: np.ndarray,
+                       degree: int) -> bool:
+    """Are the nodes ``node_x`` (nnodes, >= dim) that the cells reference through
+    ``cell_nodes`` (>= ncells, ndofs) the P1/P2 nodes of the cells ``vertices``
+    (ncells, dim + 1, dim), in :func:`lagrange_nodes`' order?"""
+    verts = np.asarray(vertices, float)
+    nodes = lagrange_nodes(verts, degree)
+    cell_nodes = np.asarray(cell_nodes)[:len(verts)]
+    if nodes is None or nodes.shape[:2] != cell_nodes.shape:
+        return False
+    if not nodes.size:
+        return True
+    scale = float(np.max(np.abs(nodes)))
+    x = np.asarray(node_x)[:, :verts.shape[2]]
+    return bool(np.max(np.abs(x[cell_nodes] - nodes)) <= 1e-10 * scale)
+
+
 @numba.njit(cache=True)
 def _evaluate(points: np.ndarray, cells: np.ndarray, v0: np.ndarray, inv: np.ndarray,
               cell_nodes: np.ndarray, values: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -208,14 +236,9 @@ class LagrangeProbe:
         """A probe for the field whose nodes ``node_x`` (nnodes, dim) the cells (vertices
         (ncells, dim + 1, dim), the locator's) reference through ``cell_nodes``
         (ncells, ndofs), or None if they are not the P1/P2 nodes of those cells."""
-        nodes = lagrange_nodes(vertices, degree)
-        cell_nodes = np.asarray(cell_nodes)[:len(vertices)]
-        if nodes is None or nodes.shape[:2] != cell_nodes.shape:
+        if not is_lagrange_layout(vertices, cell_nodes, node_x, degree):
             return None
-        scale = float(np.max(np.abs(nodes))) if nodes.size else 1.0
-        if nodes.size and np.max(np.abs(np.asarray(node_x)[cell_nodes] - nodes)) > 1e-10 * scale:
-            return None
-        return cls(locator, cell_nodes, degree)
+        return cls(locator, np.asarray(cell_nodes)[:len(vertices)], degree)
 
     def values(self, values: np.ndarray, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """(n, bs): the field with node values ``values`` (nnodes, bs) at ``points``

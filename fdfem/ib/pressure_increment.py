@@ -31,6 +31,7 @@ import ufl
 from dolfinx import fem
 
 from fdfem import compat
+from fdfem.ib.point_location import is_lagrange_layout
 
 if typing.TYPE_CHECKING:  # pragma: no cover
     from fdfem.ib.forcing import ImmersedForcing
@@ -54,6 +55,15 @@ class PressureForceChange:
         self._form = fem.form(ufl.inner(ufl.as_vector(moments), ufl.TestFunction(W)) * ufl.dx)
         self._vec = compat.create_vector(self._form)
         self._cell_dof = compat.dg0_cell_dofs(W)
+        # on the forcing cells alone (fdfem.ib.force_moments) for a P1 pressure
+        self.pressure = pressure
+        Q = pressure.function_space
+        self._p_nodes = compat.cell_dof_layout(Q)[0]
+        moments = forcing.moments
+        self._direct = (moments is not None and Q.dofmap.index_map_bs == 1
+                        and compat.element_family_degree(Q)[:2] == ("P", 1)
+                        and is_lagrange_layout(moments.vertices, self._p_nodes,
+                                               Q.tabulate_dof_coordinates(), 1))
         # G of the last call (force, torque about that step's centres); NaN: no call yet
         self.last = np.full((num_bodies, self.num_moments), np.nan)
 
@@ -61,8 +71,13 @@ class PressureForceChange:
         """(N, gdim + nrot): G and its moment about ``centres`` (N, 3) (collective)."""
         fz = self.forcing
         g = fz.gdim
-        total = fz.body_totals(fz.force_cell_rows(self._form, self._vec, self._cell_dof,
-                                                  self.num_moments))
+        if self._direct:
+            rows = fz.moments.pressure_rows(fz.force_cells, fz.chi_per_cell(),
+                                            fz.weight.x.array.reshape(-1, fz.bs),
+                                            self._p_nodes, self.pressure.x.array)
+        else:
+            rows = fz.force_cell_rows(self._form, self._vec, self._cell_dof, self.num_moments)
+        total = fz.body_totals(rows)
         total[:, g:] = fz.about_centres(centres, total[:, :g], total[:, g:])
         return total
 
