@@ -59,56 +59,61 @@ def _linear(values: np.ndarray, cell_nodes: np.ndarray, c: int, a: int, mass: np
 def _penalty_rows(cells: np.ndarray, v0: np.ndarray, jac: np.ndarray, det: np.ndarray,
                   cell_nodes: np.ndarray, chi: np.ndarray, weight: np.ndarray,
                   target: np.ndarray, u: np.ndarray, rate: float, qpoints: np.ndarray,
-                  qweights: np.ndarray, phi: np.ndarray, mass: np.ndarray,
-                  first: np.ndarray) -> np.ndarray:
+                  qweights: np.ndarray, phi: np.ndarray) -> np.ndarray:
     """Per cell: [int s (g), int x x s (1 or 3), int u (g), int x x u (1 or 3)] with
-    s = rate chi (beta u - beta u_t): the product beta u at the quadrature points, the
-    linear terms from the reference integrals of the basis (:func:`_linear`)."""
+    s = rate chi (beta u - beta u_t), from the values at the quadrature points.
+
+    The three components are summed side by side in scalars (in 2D the third repeats
+    the second and is not used): one component after the other, or through small
+    arrays, the kernel took three to five times as long."""
     m, g, nq, nd = len(cells), v0.shape[1], len(qweights), phi.shape[1]
     nrot = 1 if g == 2 else 3
+    last = g - 1
     rows = np.zeros((m, 2 * (g + nrot)))
-    bu0, t0, u0 = np.empty(g), np.empty(g), np.empty(g)
-    bu1, t1, u1 = np.empty((g, g)), np.empty((g, g)), np.empty((g, g))
-    moved = np.empty((g, g))
-    x = np.empty(g)
-    beta_k, u_k = np.empty((nd, g)), np.empty((nd, g))     # the cell's node values
+    x = np.zeros((nq, 3))
+    f = np.empty((2, 3, nq))     # w s_a and w u_a at the points
     for i in range(m):
         c = cells[i]
-        for a in range(g):
-            _linear(target, cell_nodes, c, a, mass, first, v0, jac, det, t0, t1, x)
-            _linear(u, cell_nodes, c, a, mass, first, v0, jac, det, u0, u1, x)
-            bu0[a] = 0.0
-            for b in range(g):
-                bu1[b, a] = 0.0
-            for k in range(nd):
-                beta_k[k, a] = weight[cell_nodes[c, k], a]
-                u_k[k, a] = u[cell_nodes[c, k], a]
+        scale = rate * chi[c]
         for q in range(nq):
-            w = qweights[q] * det[c]
             for a in range(g):
                 xa = v0[c, a]
                 for b in range(g):
                     xa += jac[c, a, b] * qpoints[q, b]
-                x[a] = xa
+                x[q, a] = xa
+            b0 = b1 = b2 = t0 = t1 = t2 = u0 = u1 = u2 = 0.0
+            for k in range(nd):
+                node = cell_nodes[c, k]
+                ph = phi[q, k]
+                b0 += ph * weight[node, 0]
+                b1 += ph * weight[node, 1]
+                b2 += ph * weight[node, last]
+                t0 += ph * target[node, 0]
+                t1 += ph * target[node, 1]
+                t2 += ph * target[node, last]
+                u0 += ph * u[node, 0]
+                u1 += ph * u[node, 1]
+                u2 += ph * u[node, last]
+            w = qweights[q] * det[c]
+            f[0, 0, q] = w * scale * (b0 * u0 - t0)
+            f[0, 1, q] = w * scale * (b1 * u1 - t1)
+            f[0, 2, q] = w * scale * (b2 * u2 - t2)
+            f[1, 0, q] = w * u0
+            f[1, 1, q] = w * u1
+            f[1, 2, q] = w * u2
+        for j in range(2):          # s, then u
+            at = j * (g + nrot)
             for a in range(g):
-                beta, ua = 0.0, 0.0
-                for k in range(nd):
-                    beta += phi[q, k] * beta_k[k, a]
-                    ua += phi[q, k] * u_k[k, a]
-                bu = w * beta * ua
-                bu0[a] += bu
-                for b in range(g):
-                    bu1[b, a] += x[b] * bu
-        scale = rate * chi[c]
-        for a in range(g):
-            rows[i, a] = scale * (bu0[a] - t0[a])
-            rows[i, g + nrot + a] = u0[a]
-            for b in range(g):
-                moved[b, a] = scale * (bu1[b, a] - t1[b, a])
-        for r in range(nrot):       # (x x f)_r = x_p f_q - x_q f_p
-            p_, q_ = (0, 1) if g == 2 else ((r + 1) % 3, (r + 2) % 3)
-            rows[i, g + r] = moved[p_, q_] - moved[q_, p_]
-            rows[i, 2 * g + nrot + r] = u1[p_, q_] - u1[q_, p_]
+                total = 0.0
+                for q in range(nq):
+                    total += f[j, a, q]
+                rows[i, at + a] = total
+            for r in range(nrot):   # (x x f)_r = x_p f_q - x_q f_p
+                p_, q_ = (0, 1) if g == 2 else ((r + 1) % 3, (r + 2) % 3)
+                total = 0.0
+                for q in range(nq):
+                    total += x[q, p_] * f[j, q_, q] - x[q, q_] * f[j, p_, q]
+                rows[i, at + g + r] = total
     return rows
 
 
@@ -181,7 +186,7 @@ class ForceMoments:
         return _penalty_rows(np.asarray(cells, np.int64), self.v0, self.jac, self.det,
                              self.cell_nodes, np.ascontiguousarray(chi, float),
                              _nodal(weight), _nodal(target), _nodal(u), float(rate),
-                             self.qpoints, self.qweights, self.phi, self.mass, self.first)
+                             self.qpoints, self.qweights, self.phi)
 
     def pressure_rows(self, cells: np.ndarray, chi: np.ndarray, weight: np.ndarray,
                       p_nodes: np.ndarray, p: np.ndarray) -> np.ndarray:

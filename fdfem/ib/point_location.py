@@ -64,6 +64,41 @@ def _bin_boxes(lo_idx: np.ndarray, hi_idx: np.ndarray, strides: np.ndarray,
     return counts, cells
 
 
+@numba.njit(cache=True, inline="always")
+def _barycentric(points: np.ndarray, p: int, v0: np.ndarray, inv: np.ndarray, c: int,
+                 lam: np.ndarray) -> None:
+    """Barycentric coordinates (dim + 1) of point p in cell c: xi = J^-1 (x - v0),
+    lambda = (1 - sum xi, xi); written out for 2 and 3 dimensions."""
+    if points.shape[1] == 2:
+        dx, dy = points[p, 0] - v0[c, 0], points[p, 1] - v0[c, 1]
+        lam[1] = inv[c, 0, 0] * dx + inv[c, 0, 1] * dy
+        lam[2] = inv[c, 1, 0] * dx + inv[c, 1, 1] * dy
+        lam[0] = 1.0 - lam[1] - lam[2]
+    else:
+        dx, dy, dz = points[p, 0] - v0[c, 0], points[p, 1] - v0[c, 1], points[p, 2] - v0[c, 2]
+        lam[1] = inv[c, 0, 0] * dx + inv[c, 0, 1] * dy + inv[c, 0, 2] * dz
+        lam[2] = inv[c, 1, 0] * dx + inv[c, 1, 1] * dy + inv[c, 1, 2] * dz
+        lam[3] = inv[c, 2, 0] * dx + inv[c, 2, 1] * dy + inv[c, 2, 2] * dz
+        lam[0] = 1.0 - lam[1] - lam[2] - lam[3]
+
+
+@numba.njit(cache=True, inline="always")
+def _smallest_barycentric(points: np.ndarray, p: int, v0: np.ndarray, inv: np.ndarray,
+                          c: int) -> float:
+    """min_i lambda_i of point p in cell c (in registers: :func:`_barycentric` through
+    an array took 4 times as long in the location loop)."""
+    if points.shape[1] == 2:
+        dx, dy = points[p, 0] - v0[c, 0], points[p, 1] - v0[c, 1]
+        l1 = inv[c, 0, 0] * dx + inv[c, 0, 1] * dy
+        l2 = inv[c, 1, 0] * dx + inv[c, 1, 1] * dy
+        return min(1.0 - l1 - l2, l1, l2)
+    dx, dy, dz = points[p, 0] - v0[c, 0], points[p, 1] - v0[c, 1], points[p, 2] - v0[c, 2]
+    l1 = inv[c, 0, 0] * dx + inv[c, 0, 1] * dy + inv[c, 0, 2] * dz
+    l2 = inv[c, 1, 0] * dx + inv[c, 1, 1] * dy + inv[c, 1, 2] * dz
+    l3 = inv[c, 2, 0] * dx + inv[c, 2, 1] * dy + inv[c, 2, 2] * dz
+    return min(1.0 - l1 - l2 - l3, l1, l2, l3)
+
+
 @numba.njit(cache=True)
 def _locate(points: np.ndarray, origin: np.ndarray, size: float, shape: np.ndarray,
             strides: np.ndarray, offsets: np.ndarray, bucket_cells: np.ndarray,
@@ -71,7 +106,6 @@ def _locate(points: np.ndarray, origin: np.ndarray, size: float, shape: np.ndarr
     """For each point the first cell of its bucket that contains it, or -1."""
     n, dim = points.shape
     out = np.full(n, -1, np.int32)
-    xi = np.zeros(dim)
     for p in range(n):
         b = 0
         inside = True
@@ -85,17 +119,7 @@ def _locate(points: np.ndarray, origin: np.ndarray, size: float, shape: np.ndarr
             continue
         for j in range(offsets[b], offsets[b + 1]):
             c = bucket_cells[j]
-            total = 0.0
-            ok = True
-            for r in range(dim):
-                s = 0.0
-                for k in range(dim):
-                    s += inv[c, r, k] * (points[p, k] - v0[c, k])
-                xi[r] = s
-                total += s
-                if s < -tolerance:
-                    ok = False
-            if ok and 1.0 - total >= -tolerance:
+            if _smallest_barycentric(points, p, v0, inv, c) >= -tolerance:
                 out[p] = c
                 break
     return out
@@ -195,14 +219,7 @@ def _evaluate(points: np.ndarray, cells: np.ndarray, v0: np.ndarray, inv: np.nda
     quadratic = len(edges) > 0
     for p in range(n):
         c = cells[p]
-        total = 0.0
-        for r in range(dim):
-            s = 0.0
-            for k in range(dim):
-                s += inv[c, r, k] * (points[p, k] - v0[c, k])
-            lam[r + 1] = s
-            total += s
-        lam[0] = 1.0 - total
+        _barycentric(points, p, v0, inv, c, lam)
         for i in range(dim + 1):
             phi = lam[i] * (2.0 * lam[i] - 1.0) if quadratic else lam[i]
             node = cell_nodes[c, i]
