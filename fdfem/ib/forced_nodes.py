@@ -1,5 +1,6 @@
 """The velocity nodes each body forces: those of its internal cells, and those of its
-interface cells that are not among them (``ImmersedForcing.update``, eqs 3-5).
+interface cells that are not among them (``ImmersedForcing.update``, eqs 3-5), and
+their values set body by body.
 
 Per body, sorted by node.  With keys body * num_nodes + node this was two ``np.unique``
 and an ``np.isin`` over all bodies' cell nodes (1 of the 11 ms that u_ib took per step
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["body_nodes"]
+__all__ = ["body_nodes", "set_rows_in_order"]
 
 
 @numba.njit(cache=True)
@@ -67,3 +68,23 @@ def body_nodes(internal: np.ndarray, owner_int: np.ndarray, interface: np.ndarra
                        np.asarray(interface, np.int64), np.asarray(owner_if, np.int64),
                        np.ascontiguousarray(cell_nodes, np.int64), int(num_nodes),
                        int(num_bodies))
+
+
+@numba.njit(cache=True)
+def _set_rows(dst: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
+    for i in range(len(rows)):
+        for j in range(values.shape[1]):
+            dst[rows[i], j] = values[i, j]
+
+
+def set_rows_in_order(dst: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
+    """dst[rows[i], :k] = values[i] for i in order (values (m, k) or (m,), broadcast to
+    k = 1): a node listed for several bodies keeps the last body's value, which numpy's
+    fancy assignment does not promise (and ``np.unique`` to find the last of each took
+    longer than this loop)."""
+    values = np.asarray(values, float)
+    if values.ndim == 1:
+        values = values[:, None]
+    if dst.ndim != 2 or not dst.flags["C_CONTIGUOUS"]:
+        raise ValueError("set_rows_in_order: dst must be a C-contiguous 2D array")
+    _set_rows(dst, np.asarray(rows, np.int64), np.ascontiguousarray(values))

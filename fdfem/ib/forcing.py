@@ -55,7 +55,7 @@ from fdfem import compat
 from fdfem.ib.body_set import BodySet, ShapeGroups, sum_by_body
 from fdfem.ib.colour import AllBodyCells
 from fdfem.ib.force_moments import ForceMoments
-from fdfem.ib.forced_nodes import body_nodes
+from fdfem.ib.forced_nodes import body_nodes, set_rows_in_order
 from fdfem.ib.point_location import CellLocator, LagrangeProbe
 from fdfem.ib.proximity import points_within
 from fdfem.ib.reconstruction import BodyState, angular_part, interface_velocity, rigid_velocity_at
@@ -68,15 +68,6 @@ __all__ = ["ImmersedForcing"]
 
 
 _NONE = np.zeros(0, np.int64)
-
-
-def _last_of_each(nodes: np.ndarray) -> np.ndarray:
-    """Positions of the last occurrence of every value of ``nodes`` (where a node that
-    several bodies force takes the value of the last one, as in a loop over bodies)."""
-    if len(nodes) == 0:
-        return _NONE
-    _, first_reversed = np.unique(nodes[::-1], return_index=True)
-    return len(nodes) - 1 - first_reversed
 
 
 class ImmersedForcing:
@@ -241,9 +232,8 @@ class ImmersedForcing:
         order = np.argsort(b_in, kind="stable")
         b_in = b_in[order]
         inner = np.concatenate([n_int, n_if[inside]])[order]
-        last = _last_of_each(inner)
-        tgt[inner[last], :gdim] = rigid_velocity_at(self.node_x[inner[last]], bset.position[b_in[last]],
-                                                    velocity[b_in[last]], omega[b_in[last]])
+        set_rows_in_order(tgt, inner, rigid_velocity_at(self.node_x[inner], bset.position[b_in],
+                                                        velocity[b_in], omega[b_in]))
         wt[inner] = 1.0
         cnt[inner] = 1.0
         # the forcing cells on this rank's owned cells, for eq. (7)
@@ -284,13 +274,13 @@ class ImmersedForcing:
         beta = np.where(order > 0, 1.0, lam)
         zero_c = np.zeros((m, gdim))
         u_t = interface_velocity(d_out, u_s, u_p1, u_p2, zero_c, lam, delta, order)
-        last = _last_of_each(nodes)
-        tgt[nodes[last], :gdim] = u_t[last]
-        wt[nodes[last]] = beta[last, None]
+        set_rows_in_order(tgt, nodes, u_t)
+        set_rows_in_order(wt, nodes, np.repeat(beta[:, None], bs, axis=1))
         cnt[nodes] = 1.0
-        self.stats = {"eq3": int(np.sum(order == 2)), "eq4": int(np.sum(order == 1)),
-                      "eq5": int(np.sum(order == 0)), "inside": len(inner)}
-        self._residual_nodes = np.unique(inner) if n else np.zeros(0, np.int32)
+        counts = np.bincount(order, minlength=3)
+        self.stats = {"eq3": int(counts[2]), "eq4": int(counts[1]), "eq5": int(counts[0]),
+                      "inside": len(inner)}
+        self._residual_nodes = inner
 
         # ghosts -> owners (average of the ranks that computed a node), then forward
         for f in (self._target, self.weight, self._count):
