@@ -408,35 +408,36 @@ class ImmersedForcing:
     def _evaluate(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """u at points given by this rank, wherever they are (collective): (values, found)."""
         comm, gdim = self.comm, self.gdim
+        if comm.size == 1:
+            return self._local_values(u, points)
         counts = comm.allgather(len(points))
         offset = int(sum(counts[:comm.rank]))
-        total = int(sum(counts))
-        pts = np.zeros((total, 3))
-        local = np.zeros((len(points), 3))
-        local[:, :gdim] = points
-        if comm.size == 1:
-            pts = local
-        else:
-            comm.Allgatherv(local.ravel(), [pts.ravel(), np.array(counts) * 3])
-        vals = np.zeros((total, gdim + 1))
-        if total:
-            cells = self._locator.locate(pts)
-            hit = np.flatnonzero(cells >= 0)
-            if len(hit):
-                if self._probe is not None:
-                    at = self._probe.values(u.x.array.reshape(-1, self.bs), pts[hit], cells[hit])
-                else:
-                    at = compat.evaluate(u, pts[hit], cells[hit])
-                vals[hit, :gdim] = at[:, :gdim]
-                vals[hit, gdim] = 1.0
-        if comm.size > 1:
-            summed = np.zeros_like(vals)
-            comm.Allreduce(vals, summed, op=MPI.SUM)
-            vals = summed
-        mine = vals[offset:offset + len(points)]
+        pts = np.zeros((int(sum(counts)), gdim))
+        comm.Allgatherv(np.ascontiguousarray(points, float).ravel(),
+                        [pts.ravel(), np.array(counts) * gdim])
+        values, found = self._local_values(u, pts)
+        vals = np.column_stack([values, found.astype(float)])
+        summed = np.zeros_like(vals)
+        comm.Allreduce(vals, summed, op=MPI.SUM)
+        mine = summed[offset:offset + len(points)]
         n = mine[:, gdim]
-        found = n > 0
-        return mine[:, :gdim] / np.maximum(n, 1.0)[:, None], found
+        return mine[:, :gdim] / np.maximum(n, 1.0)[:, None], n > 0
+
+    def _local_values(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """u at the points (n, gdim) that an owned cell of this rank holds (0 elsewhere),
+        and which those are."""
+        values = np.zeros((len(points), self.gdim))
+        cells = self._locator.locate(points)
+        hit = np.flatnonzero(cells >= 0)
+        if len(hit):
+            if self._probe is not None:
+                at = self._probe.values(u.x.array.reshape(-1, self.bs), points[hit], cells[hit])
+            else:
+                p3 = np.zeros((len(hit), 3))
+                p3[:, :self.gdim] = points[hit]
+                at = compat.evaluate(u, p3, cells[hit])
+            values[hit] = at[:, :self.gdim]
+        return values, cells >= 0
 
     def _outside_bodies(self, points: np.ndarray, bodies: typing.Sequence[BodyState],
                         bset: BodySet | None = None, probe_owner: np.ndarray | None = None,

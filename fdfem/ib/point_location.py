@@ -155,9 +155,9 @@ class CellLocator:
 
     def locate(self, points: np.ndarray) -> np.ndarray:
         """(n,) int32: a cell containing each point (n, >= dim), -1 where none does."""
+        if len(points) == 0 or self.num_cells == 0:
+            return np.full(len(points), -1, np.int32)
         pts = np.ascontiguousarray(np.asarray(points, float).reshape(len(points), -1)[:, :self.dim])
-        if len(pts) == 0 or self.num_cells == 0:
-            return np.full(len(pts), -1, np.int32)
         return _locate(pts, self.origin, self.size, self.shape, self.strides, self.offsets,
                        self.cells, self.v0, self.inv, self.tolerance)
 
@@ -261,6 +261,8 @@ class LagrangeProbe:
         """(n, bs): the field with node values ``values`` (nnodes, bs) at ``points``
         (n, >= dim) in ``cells`` (n,), which contain them."""
         dim = self.locator.dim
+        if len(points) == 0:
+            return np.zeros((0, np.shape(values)[1]))
         pts = np.ascontiguousarray(np.asarray(points, float).reshape(len(points), -1)[:, :dim])
         return _evaluate(pts, np.asarray(cells, np.int64), self.locator.v0, self.locator.inv,
                          self.cell_nodes, np.ascontiguousarray(values, float), self.edges)
