@@ -7,7 +7,10 @@ issue 8); bodies of one population share their geometry, so the points of all bo
 of a geometry group are mapped to their own body frames in one array operation and
 passed to one shape call.  Two shapes are in one group when they are of the same class
 and every attribute but the name is equal (arrays element by element); anything else
-keeps a group of its own.  No dolfinx.
+keeps a group of its own.  A disk's or a sphere's queries do not depend on its
+rotation, so their points are only translated into the body frame (the map x - c, not
+R^T (x - c)): the same answers up to round-off, without the per-point rotation, which
+cost about 1 ms per step with 50 disks.  No dolfinx.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from fdfem.shapes.analytic import Disk, Sphere
 from fdfem.shapes.base import Shape
 
 __all__ = ["BodySet", "ShapeGroups", "ranges", "sum_by_body"]
@@ -55,6 +59,7 @@ class ShapeGroups:
         self.groups: list[tuple[Shape, np.ndarray]] = []
         self.group_of: np.ndarray = np.zeros(0, np.int64)
         self.corners: np.ndarray = np.zeros((0, 1, 1))      # (N, 2^dim, dim) box corners
+        self.round: np.ndarray = np.zeros(0, bool)           # queries independent of rotation
         self._attributes: dict[str, np.ndarray] = {}
 
     def of(self, shapes: Sequence[Shape]) -> "ShapeGroups":
@@ -72,6 +77,7 @@ class ShapeGroups:
             self._key, self._shapes = key, list(shapes)
             self._attributes = {}
             self.corners = np.array([_corners(s) for s in shapes]) if shapes else np.zeros((0, 1, 1))
+            self.round = np.array([type(s) in (Disk, Sphere) for s in shapes], bool)
         return self
 
     def attribute(self, name: str) -> np.ndarray:
@@ -122,6 +128,12 @@ class BodySet:
         self.rotation = np.asarray(rotations, float)          # (N, dim, dim) body -> world
         self.dim = self.position.shape[1] if self.n else 0
         self.groups = groups.of(self.shapes)
+        # the frame the shape queries use: the rotation, or none for a round body
+        self.all_round = bool(self.groups.round.all())
+        self.frame = self.rotation
+        if self.groups.round.any() and not self.all_round:
+            self.frame = self.rotation.copy()
+            self.frame[self.groups.round] = np.eye(self.dim)
 
     @classmethod
     def from_poses(cls, pairs: Sequence[tuple[Shape, Any]], groups: ShapeGroups) -> "BodySet":
@@ -138,16 +150,23 @@ class BodySet:
         return self.groups.attribute(name)
 
     def to_body(self, x: np.ndarray, body: np.ndarray) -> np.ndarray:
-        """World points (n, dim), each of body ``body[i]``, in their body's frame."""
-        return np.einsum("ni,nij->nj", x - self.position[body], self.rotation[body])
+        """World points (n, dim), each of body ``body[i]``, in their body's frame (only
+        translated for a round body)."""
+        if self.all_round:
+            return x - self.position[body]
+        return np.einsum("ni,nij->nj", x - self.position[body], self.frame[body])
 
     def to_world(self, x: np.ndarray, body: np.ndarray) -> np.ndarray:
         """Body-frame points (n, dim) of bodies ``body`` in the world."""
-        return np.einsum("nj,nij->ni", x, self.rotation[body]) + self.position[body]
+        if self.all_round:
+            return x + self.position[body]
+        return np.einsum("nj,nij->ni", x, self.frame[body]) + self.position[body]
 
     def rotate(self, v: np.ndarray, body: np.ndarray) -> np.ndarray:
         """Body-frame vectors (n, dim) in world axes."""
-        return np.einsum("nj,nij->ni", v, self.rotation[body])
+        if self.all_round:
+            return np.array(v, float)
+        return np.einsum("nj,nij->ni", v, self.frame[body])
 
     def _grouped(self, method: str, xb: np.ndarray, body: np.ndarray, out: np.ndarray) -> np.ndarray:
         groups = self.groups.groups

@@ -211,7 +211,10 @@ class ImmersedForcing:
 
         # body-wise cell size -> probe distance delta (one reduction for all bodies)
         h_local = np.zeros(n + 1)
-        np.maximum.at(h_local, owner_if, self.cell_size[interface])
+        starts = np.searchsorted(owner_if, np.arange(n + 1))    # cells body by body
+        some = np.flatnonzero(starts[:-1] < starts[1:])
+        if len(some):
+            h_local[some] = np.maximum.reduceat(self.cell_size[interface], starts[some])
         h_body = np.zeros_like(h_local)
         self.comm.Allreduce(h_local, h_body, op=MPI.MAX)
         h_body = h_body[:-1]
@@ -294,7 +297,10 @@ class ImmersedForcing:
         for f in (self._target, self.weight):
             compat.ghost_update_forward(compat.petsc_vec(f))
         # the reported u_ib (eq. (5) with the current fluid velocity where blended)
-        self.u_ib.x.array[:] = self._target.x.array + (1.0 - self.weight.x.array) * u_fluid.x.array
+        u_ib = self.u_ib.x.array
+        np.subtract(1.0, self.weight.x.array, out=u_ib)
+        u_ib *= u_fluid.x.array
+        u_ib += self._target.x.array
 
     def _cells_around(self, nodes: np.ndarray) -> np.ndarray:
         """Owned nodes of the cells that have a node in ``nodes`` (local node numbers on
