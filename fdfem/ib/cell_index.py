@@ -7,6 +7,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from fdfem.ib.buckets import box_buckets, bucket_id, next_bucket, pushed
+
 __all__ = ["CellIndex"]
 
 
@@ -92,21 +94,11 @@ def _query_boxes(lo: np.ndarray, hi: np.ndarray, r_max: float, origin: np.ndarra
     boxes = np.empty(1024, np.int64)
     count = 0
     for q in range(n):
-        miss = False
-        for k in range(dim):
-            first = int(np.floor((lo[q, k] - r_max - origin[k]) / size[k]))
-            last = int(np.floor((hi[q, k] + r_max - origin[k]) / size[k]))
-            if last < 0 or first >= nb[k]:
-                miss = True
-            a[k] = min(max(first, 0), nb[k] - 1)
-            b[k] = min(max(last, 0), nb[k] - 1)
-            idx[k] = a[k]
-        if miss:
+        if not box_buckets(lo[q] - r_max, hi[q] + r_max, origin, size, nb, a, b):
             continue
+        idx[:] = a
         while True:
-            bucket = 0
-            for k in range(dim):
-                bucket += idx[k] * strides[k]
+            bucket = bucket_id(idx, strides)
             for j in range(offsets[bucket], offsets[bucket + 1]):
                 c = order[j]
                 s = 0.0
@@ -114,19 +106,7 @@ def _query_boxes(lo: np.ndarray, hi: np.ndarray, r_max: float, origin: np.ndarra
                     d = centroids[c, k] - min(max(centroids[c, k], lo[q, k]), hi[q, k])
                     s += d * d
                 if np.sqrt(s) <= radii[c]:
-                    if count == len(cells):
-                        cells = np.concatenate((cells, np.empty(count, np.int64)))
-                        boxes = np.concatenate((boxes, np.empty(count, np.int64)))
-                    cells[count] = c
-                    boxes[count] = q
-                    count += 1
-            k = dim - 1
-            while k >= 0:
-                idx[k] += 1
-                if idx[k] <= b[k]:
-                    break
-                idx[k] = a[k]
-                k -= 1
-            if k < 0:
+                    cells, boxes, count = pushed(cells, boxes, count, c, q)
+            if not next_bucket(idx, a, b):
                 break
     return cells[:count], boxes[:count]

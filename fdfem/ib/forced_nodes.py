@@ -17,6 +17,27 @@ __all__ = ["body_nodes", "set_rows_in_order"]
 
 
 @numba.njit(cache=True)
+def _collect(cells: np.ndarray, owner: np.ndarray, i: int, b: int, cell_nodes: np.ndarray,
+             mark: np.ndarray, skip: np.ndarray, nodes: np.ndarray, bodies: np.ndarray,
+             count: int) -> tuple[int, int]:
+    """Append the nodes of body b's cells (from position i on) that neither ``mark`` nor
+    ``skip`` stamps with b, stamp them in ``mark`` and sort them; the position after
+    body b's cells and the new count."""
+    start = count
+    while i < len(cells) and owner[i] == b:
+        for k in range(cell_nodes.shape[1]):
+            node = cell_nodes[cells[i], k]
+            if mark[node] != b and skip[node] != b:
+                mark[node] = b
+                nodes[count] = node
+                bodies[count] = b
+                count += 1
+        i += 1
+    nodes[start:count] = np.sort(nodes[start:count])
+    return i, count
+
+
+@numba.njit(cache=True)
 def _body_nodes(internal: np.ndarray, owner_int: np.ndarray, interface: np.ndarray,
                 owner_if: np.ndarray, cell_nodes: np.ndarray, num_nodes: int,
                 num_bodies: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -29,28 +50,10 @@ def _body_nodes(internal: np.ndarray, owner_int: np.ndarray, interface: np.ndarr
     b_if = np.empty(len(interface) * npc, np.int64)
     i = j = count_int = count_if = 0
     for b in range(num_bodies):
-        start = count_int
-        while i < len(internal) and owner_int[i] == b:
-            for k in range(npc):
-                node = cell_nodes[internal[i], k]
-                if stamp_int[node] != b:
-                    stamp_int[node] = b
-                    n_int[count_int] = node
-                    b_int[count_int] = b
-                    count_int += 1
-            i += 1
-        n_int[start:count_int] = np.sort(n_int[start:count_int])
-        start = count_if
-        while j < len(interface) and owner_if[j] == b:
-            for k in range(npc):
-                node = cell_nodes[interface[j], k]
-                if stamp_int[node] != b and stamp_if[node] != b:
-                    stamp_if[node] = b
-                    n_if[count_if] = node
-                    b_if[count_if] = b
-                    count_if += 1
-            j += 1
-        n_if[start:count_if] = np.sort(n_if[start:count_if])
+        i, count_int = _collect(internal, owner_int, i, b, cell_nodes, stamp_int, stamp_int,
+                                n_int, b_int, count_int)
+        j, count_if = _collect(interface, owner_if, j, b, cell_nodes, stamp_if, stamp_int,
+                               n_if, b_if, count_if)
     return b_int[:count_int], n_int[:count_int], b_if[:count_if], n_if[:count_if]
 
 

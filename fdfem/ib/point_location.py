@@ -23,6 +23,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from fdfem.ib.buckets import next_bucket
+
 __all__ = ["CellLocator", "LagrangeProbe", "lagrange_nodes", "lagrange_basis", "is_lagrange_layout"]
 
 
@@ -51,15 +53,7 @@ def _bin_boxes(lo_idx: np.ndarray, hi_idx: np.ndarray, strides: np.ndarray,
                 else:
                     cells[fill[b]] = c
                     fill[b] += 1
-                # next bucket of the box (the last axis fastest)
-                k = dim - 1
-                while k >= 0:
-                    idx[k] += 1
-                    if idx[k] <= hi_idx[c, k]:
-                        break
-                    idx[k] = lo_idx[c, k]
-                    k -= 1
-                if k < 0:
+                if not next_bucket(idx, lo_idx[c], hi_idx[c]):
                     break
     return counts, cells
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from fdfem.ib.buckets import box_buckets, bucket_id, next_bucket, pushed
+
 __all__ = ["points_within"]
 
 
@@ -48,20 +50,14 @@ def _pairs(points: np.ndarray, centres: np.ndarray, radius: np.ndarray, origin: 
     found_p = np.empty(16, np.int64)
     found_b = np.empty(16, np.int64)
     count = 0
+    sizes = np.full(dim, size)
     for body in range(centres.shape[0]):
-        empty = False
-        for k in range(dim):
-            lo[k] = max(int(np.floor((centres[body, k] - radius[body] - origin[k]) / size)), 0)
-            hi[k] = min(int(np.floor((centres[body, k] + radius[body] - origin[k]) / size)), shape[k] - 1)
-            if lo[k] > hi[k]:
-                empty = True
-            idx[k] = lo[k]
-        if empty:
+        if not box_buckets(centres[body] - radius[body], centres[body] + radius[body], origin,
+                           sizes, shape, lo, hi):
             continue
+        idx[:] = lo
         while True:
-            b = 0
-            for k in range(dim):
-                b += idx[k] * strides[k]
+            b = bucket_id(idx, strides)
             for j in range(offsets[b], offsets[b + 1]):
                 p = order[j]
                 s = 0.0
@@ -69,20 +65,8 @@ def _pairs(points: np.ndarray, centres: np.ndarray, radius: np.ndarray, origin: 
                     d = points[p, k] - centres[body, k]
                     s += d * d
                 if np.sqrt(s) <= radius[body]:
-                    if count == len(found_p):
-                        found_p = np.concatenate((found_p, np.empty(count, np.int64)))
-                        found_b = np.concatenate((found_b, np.empty(count, np.int64)))
-                    found_p[count] = p
-                    found_b[count] = body
-                    count += 1
-            k = dim - 1
-            while k >= 0:
-                idx[k] += 1
-                if idx[k] <= hi[k]:
-                    break
-                idx[k] = lo[k]
-                k -= 1
-            if k < 0:
+                    found_p, found_b, count = pushed(found_p, found_b, count, p, body)
+            if not next_bucket(idx, lo, hi):
                 break
     return found_p[:count], found_b[:count]
 
