@@ -234,15 +234,13 @@ class ImmersedBodies:
                        for a in (r.position, r.quat, r.frame, r.velocity, r.omega))
         if self._states is not None and self._states[0] == key:
             return self._states[1]
-        rot = r.shape_rotation()
-        out = []
-        for b, shape in enumerate(self.shapes):
-            if self.dim == 2:
-                pose = Pose(r.position[b, :2].copy(), rot[b][:2, :2].copy())
-                out.append(BodyState(shape, pose, r.velocity[b, :2].copy(), float(r.omega[b, 2])))
-            else:
-                pose = Pose(r.position[b].copy(), rot[b].copy())
-                out.append(BodyState(shape, pose, r.velocity[b].copy(), r.omega[b].copy()))
+        d = self.dim
+        # one copy of each array, each body's rows of it (not a copy per body and array)
+        position, velocity = r.position[:, :d].copy(), r.velocity[:, :d].copy()
+        rotation = np.ascontiguousarray(r.shape_rotation()[:, :d, :d])
+        omega = r.omega[:, 2].tolist() if d == 2 else r.omega.copy()
+        out = [BodyState(shape, Pose(position[b], rotation[b]), velocity[b], omega[b])
+               for b, shape in enumerate(self.shapes)]
         self._states = (key, out)
         return out
 

@@ -23,39 +23,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from fdfem.ib.buckets import next_bucket
+from fdfem.ib.buckets import bin_boxes, point_bucket
 
 __all__ = ["CellLocator", "LagrangeProbe", "lagrange_nodes", "lagrange_basis", "is_lagrange_layout"]
-
-
-@numba.njit(cache=True)
-def _bin_boxes(lo_idx: np.ndarray, hi_idx: np.ndarray, strides: np.ndarray,
-               num_buckets: int) -> tuple[np.ndarray, np.ndarray]:
-    """CSR (offsets, cells) of the buckets each cell's box [lo_idx, hi_idx] covers."""
-    ncells, dim = lo_idx.shape
-    counts = np.zeros(num_buckets + 1, np.int64)
-    idx = np.zeros(dim, np.int64)
-    for pass_ in range(2):
-        if pass_ == 1:
-            for b in range(num_buckets):
-                counts[b + 1] += counts[b]
-            cells = np.empty(counts[num_buckets], np.int64)
-            fill = counts[:num_buckets].copy()
-        for c in range(ncells):
-            for k in range(dim):
-                idx[k] = lo_idx[c, k]
-            while True:
-                b = 0
-                for k in range(dim):
-                    b += idx[k] * strides[k]
-                if pass_ == 0:
-                    counts[b + 1] += 1
-                else:
-                    cells[fill[b]] = c
-                    fill[b] += 1
-                if not next_bucket(idx, lo_idx[c], hi_idx[c]):
-                    break
-    return counts, cells
 
 
 @numba.njit(cache=True, inline="always")
@@ -101,15 +71,8 @@ def _locate(points: np.ndarray, origin: np.ndarray, size: float, shape: np.ndarr
     n, dim = points.shape
     out = np.full(n, -1, np.int32)
     for p in range(n):
-        b = 0
-        inside = True
-        for k in range(dim):
-            i = int(np.floor((points[p, k] - origin[k]) / size))
-            if i < 0 or i >= shape[k]:
-                inside = False
-                break
-            b += i * strides[k]
-        if not inside:
+        b = point_bucket(points, p, origin, size, shape, strides)
+        if b < 0:
             continue
         for j in range(offsets[b], offsets[b + 1]):
             c = bucket_cells[j]
@@ -145,7 +108,7 @@ class CellLocator:
             self.strides[k] = self.strides[k + 1] * self.shape[k + 1]
         lo_idx = np.clip(np.floor((lo - self.origin) / self.size).astype(np.int64), 0, self.shape - 1)
         hi_idx = np.clip(np.floor((hi - self.origin) / self.size).astype(np.int64), 0, self.shape - 1)
-        self.offsets, self.cells = _bin_boxes(lo_idx, hi_idx, self.strides, int(np.prod(self.shape)))
+        self.offsets, self.cells = bin_boxes(lo_idx, hi_idx, self.strides, int(np.prod(self.shape)))
 
     def locate(self, points: np.ndarray) -> np.ndarray:
         """(n,) int32: a cell containing each point (n, >= dim), -1 where none does."""
