@@ -61,7 +61,11 @@ def test_locator_and_probe_match_dolfinx(dim, degree):
     values = probe.values(u.x.array.reshape(-1, dim), pts[hit], mine[hit])
     reference = compat.evaluate(u, pts[hit], theirs[hit])
     assert np.abs(values - reference).max() < 1e-13 * max(1.0, np.abs(reference).max())
+    both, cells = probe.locate_values(u.x.array.reshape(-1, dim), pts)
+    assert np.array_equal(cells, mine) and np.array_equal(both[hit], values)
+    assert np.all(both[mine < 0] == 0.0)
     assert len(locator.locate(pts[:0])) == 0                  # no probes (order 0): no points
+    assert probe.locate_values(u.x.array.reshape(-1, dim), pts[:0])[0].shape == (0, dim)
     assert probe.values(u.x.array.reshape(-1, dim), pts[:0], mine[:0]).shape == (0, dim)
 
 

@@ -432,17 +432,16 @@ class ImmersedForcing:
     def _local_values(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """u at the points (n, gdim) that an owned cell of this rank holds (0 elsewhere),
         and which those are."""
+        if self._probe is not None:
+            values, cells = self._probe.locate_values(u.x.array.reshape(-1, self.bs), points)
+            return values[:, :self.gdim], cells >= 0
         values = np.zeros((len(points), self.gdim))
         cells = self._locator.locate(points)
         hit = np.flatnonzero(cells >= 0)
         if len(hit):
-            if self._probe is not None:
-                at = self._probe.values(u.x.array.reshape(-1, self.bs), points[hit], cells[hit])
-            else:
-                p3 = np.zeros((len(hit), 3))
-                p3[:, :self.gdim] = points[hit]
-                at = compat.evaluate(u, p3, cells[hit])
-            values[hit] = at[:, :self.gdim]
+            p3 = np.zeros((len(hit), 3))
+            p3[:, :self.gdim] = points[hit]
+            values[hit] = compat.evaluate(u, p3, cells[hit])[:, :self.gdim]
         return values, cells >= 0
 
     def _outside_bodies(self, points: np.ndarray, bodies: typing.Sequence[BodyState],

@@ -63,22 +63,29 @@ def _smallest_barycentric(points: np.ndarray, p: int, v0: np.ndarray, inv: np.nd
     return min(1.0 - l1 - l2 - l3, l1, l2, l3)
 
 
+@numba.njit(cache=True, inline="always")
+def _cell_of(points: np.ndarray, p: int, origin: np.ndarray, size: float, shape: np.ndarray,
+             strides: np.ndarray, offsets: np.ndarray, bucket_cells: np.ndarray,
+             v0: np.ndarray, inv: np.ndarray, tolerance: float) -> int:
+    """The first cell of point p's bucket that contains it, or -1."""
+    b = point_bucket(points, p, origin, size, shape, strides)
+    if b >= 0:
+        for j in range(offsets[b], offsets[b + 1]):
+            c = bucket_cells[j]
+            if _smallest_barycentric(points, p, v0, inv, c) >= -tolerance:
+                return c
+    return -1
+
+
 @numba.njit(cache=True)
 def _locate(points: np.ndarray, origin: np.ndarray, size: float, shape: np.ndarray,
             strides: np.ndarray, offsets: np.ndarray, bucket_cells: np.ndarray,
             v0: np.ndarray, inv: np.ndarray, tolerance: float) -> np.ndarray:
     """For each point the first cell of its bucket that contains it, or -1."""
-    n, dim = points.shape
-    out = np.full(n, -1, np.int32)
-    for p in range(n):
-        b = point_bucket(points, p, origin, size, shape, strides)
-        if b < 0:
-            continue
-        for j in range(offsets[b], offsets[b + 1]):
-            c = bucket_cells[j]
-            if _smallest_barycentric(points, p, v0, inv, c) >= -tolerance:
-                out[p] = c
-                break
+    out = np.empty(len(points), np.int32)
+    for p in range(len(points)):
+        out[p] = _cell_of(points, p, origin, size, shape, strides, offsets, bucket_cells,
+                          v0, inv, tolerance)
     return out
 
 
@@ -163,31 +170,57 @@ def is_lagrange_layout(vertices: np.ndarray, cell_nodes: np.ndarray, node_x: np.
     return bool(np.max(np.abs(x[cell_nodes] - nodes)) <= 1e-10 * scale)
 
 
+@numba.njit(cache=True, inline="always")
+def _value_at(points: np.ndarray, p: int, c: int, v0: np.ndarray, inv: np.ndarray,
+              cell_nodes: np.ndarray, values: np.ndarray, edges: np.ndarray, lam: np.ndarray,
+              out: np.ndarray) -> None:
+    """out[p] = sum_k phi_k(x_p) u_k on cell c, for a P1 (no ``edges``) or P2 field, the
+    basis in barycentric coordinates l: l_i (P1); l_i (2 l_i - 1) at the vertices and
+    4 l_a l_b at the edge (a, b) (P2); ``lam``: scratch (dim + 1)."""
+    dim, bs = points.shape[1], values.shape[1]
+    _barycentric(points, p, v0, inv, c, lam)
+    for j in range(bs):
+        out[p, j] = 0.0
+    for i in range(dim + 1):
+        phi = lam[i] * (2.0 * lam[i] - 1.0) if len(edges) else lam[i]
+        node = cell_nodes[c, i]
+        for j in range(bs):
+            out[p, j] += phi * values[node, j]
+    for e in range(len(edges)):
+        phi = 4.0 * lam[edges[e, 0]] * lam[edges[e, 1]]
+        node = cell_nodes[c, dim + 1 + e]
+        for j in range(bs):
+            out[p, j] += phi * values[node, j]
+
+
 @numba.njit(cache=True)
 def _evaluate(points: np.ndarray, cells: np.ndarray, v0: np.ndarray, inv: np.ndarray,
               cell_nodes: np.ndarray, values: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """sum_k phi_k(x) u_k of P1 (no ``edges``) or P2 fields at points in given cells,
-    the basis in barycentric coordinates l: l_i (P1); l_i (2 l_i - 1) at the vertices and
-    4 l_a l_b at the edge (a, b) (P2)."""
-    n, dim = points.shape
-    bs = values.shape[1]
-    out = np.zeros((n, bs))
-    lam = np.empty(dim + 1)
-    quadratic = len(edges) > 0
-    for p in range(n):
-        c = cells[p]
-        _barycentric(points, p, v0, inv, c, lam)
-        for i in range(dim + 1):
-            phi = lam[i] * (2.0 * lam[i] - 1.0) if quadratic else lam[i]
-            node = cell_nodes[c, i]
-            for j in range(bs):
-                out[p, j] += phi * values[node, j]
-        for e in range(len(edges)):
-            phi = 4.0 * lam[edges[e, 0]] * lam[edges[e, 1]]
-            node = cell_nodes[c, dim + 1 + e]
-            for j in range(bs):
-                out[p, j] += phi * values[node, j]
+    """The field at points in given cells (:func:`_value_at`)."""
+    out = np.empty((len(points), values.shape[1]))
+    lam = np.empty(points.shape[1] + 1)
+    for p in range(len(points)):
+        _value_at(points, p, cells[p], v0, inv, cell_nodes, values, edges, lam, out)
     return out
+
+
+@numba.njit(cache=True)
+def _locate_evaluate(points: np.ndarray, origin: np.ndarray, size: float, shape: np.ndarray,
+                     strides: np.ndarray, offsets: np.ndarray, bucket_cells: np.ndarray,
+                     v0: np.ndarray, inv: np.ndarray, tolerance: float, cell_nodes: np.ndarray,
+                     values: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cell of each point (-1: none) and the field there (0 where none), in one pass
+    over the points: the cell's map is read once, while it is in the cache."""
+    cells = np.empty(len(points), np.int32)
+    out = np.zeros((len(points), values.shape[1]))
+    lam = np.empty(points.shape[1] + 1)
+    for p in range(len(points)):
+        c = _cell_of(points, p, origin, size, shape, strides, offsets, bucket_cells, v0, inv,
+                     tolerance)
+        cells[p] = c
+        if c >= 0:
+            _value_at(points, p, c, v0, inv, cell_nodes, values, edges, lam, out)
+    return out, cells
 
 
 class LagrangeProbe:
@@ -213,6 +246,17 @@ class LagrangeProbe:
         if not is_lagrange_layout(vertices, cell_nodes, node_x, degree):
             return None
         return cls(locator, np.asarray(cell_nodes)[:len(vertices)], degree)
+
+    def locate_values(self, values: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(field (n, bs), cells (n,)): :meth:`CellLocator.locate` and :meth:`values` in
+        one pass; the field is 0 at points that no cell holds (cell -1)."""
+        L = self.locator
+        if len(points) == 0 or L.num_cells == 0:
+            return np.zeros((len(points), np.shape(values)[1])), np.full(len(points), -1, np.int32)
+        pts = np.ascontiguousarray(np.asarray(points, float).reshape(len(points), -1)[:, :L.dim])
+        return _locate_evaluate(pts, L.origin, L.size, L.shape, L.strides, L.offsets, L.cells,
+                                L.v0, L.inv, L.tolerance, self.cell_nodes,
+                                np.ascontiguousarray(values, float), self.edges)
 
     def values(self, values: np.ndarray, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """(n, bs): the field with node values ``values`` (nnodes, bs) at ``points``
