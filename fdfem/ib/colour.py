@@ -38,7 +38,8 @@ from fdfem.shapes.pose import Pose
 
 log = get_logger(__name__)
 
-__all__ = ["ColourField", "BodyCells", "AllBodyCells", "BodyOutsideDomain", "subcell_weights", "check_resolution"]
+__all__ = ["ColourField", "BodyCells", "AllBodyCells", "BodyOutsideDomain", "subcell_weights",
+           "check_resolution"]
 
 
 class BodyOutsideDomain(ConfigError):

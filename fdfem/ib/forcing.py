@@ -449,9 +449,10 @@ class ImmersedForcing:
                         h_body: np.ndarray | None = None) -> np.ndarray:
         """True where a point is outside every body (in the fluid as far as bodies go):
         the points within each body's bounding radius of its centre
-        (``fdfem.ib.proximity``), tested with its signed distance.  Given the body each probe belongs to
-        (``probe_owner``) and the bodies' cell sizes (``h_body``), a probe closer than
-        h_b to another body b is not fluid either: it would read b's u_ib, which was
+        (``fdfem.ib.proximity``), tested with its signed distance.  Given the body each
+        probe belongs to (``probe_owner``) and the bodies' cell sizes (``h_body``), a
+        probe closer than h_b to another body b is not fluid either: it would read b's
+        u_ib, which was
         reconstructed from probes in this body's band, an explicit loop between the two
         reconstructions of a gap narrower than two cells (demos/dkt-2d.toml: equal and
         opposite forces on the two disks changing sign every step, then a kick of 175
