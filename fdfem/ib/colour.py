@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
+import numba
 import numpy as np
 from mpi4py import MPI
 
@@ -119,6 +120,33 @@ def check_resolution(shape: Shape, cell_size: float) -> bool:
                     "its colour function and forcing are under-resolved")
         return False
     return True
+
+
+@numba.njit(cache=True)
+def _round_fractions(verts: np.ndarray, owner: np.ndarray, radius: np.ndarray,
+                     weights: np.ndarray) -> np.ndarray:
+    """:meth:`ColourField._sample` for disks and spheres: the fraction of the sub-simplex
+    centroids (barycentric ``weights``) of each cell (``verts`` in its body's frame, the
+    centre at the origin) with |x| - r < 0, the inside test of their signed distance,
+    evaluated as numpy does (the centroids summed vertex by vertex, |x| = sqrt(sum x_a^2)),
+    in one loop: the 32000 samples with 50 disks cost 1.5 ms in numpy with a cold cache."""
+    k, nv, d = verts.shape
+    s = len(weights)
+    out = np.empty(k)
+    for c in range(k):
+        r = radius[owner[c]]
+        count = 0
+        for q in range(s):
+            squares = 0.0
+            for a in range(d):
+                x = 0.0
+                for v in range(nv):
+                    x += weights[q, v] * verts[c, v, a]
+                squares += x * x
+            if np.sqrt(squares) - r < 0.0:
+                count += 1
+        out[c] = count / s
+    return out
 
 
 class ColourField:
@@ -279,6 +307,9 @@ class ColourField:
                 weights: np.ndarray) -> np.ndarray:
         """Fraction of the sub-simplex centroids of each cell inside its body (``verts``:
         the cells' vertices in their body's frame)."""
+        if bodies.all_round and len(verts):
+            return _round_fractions(np.ascontiguousarray(verts, float), np.asarray(owner, np.int64),
+                                    bodies.attribute("radius"), np.ascontiguousarray(weights, float))
         s = len(weights)
         out = np.empty(len(verts))
         step = max(1, (1 << 20) // s)
