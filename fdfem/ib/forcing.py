@@ -469,7 +469,13 @@ class ImmersedForcing:
         limit = np.zeros(len(near))
         if probe_owner is not None and len(probe_owner):
             other = probe_owner[near] != owner
-            limit[other] = margin[owner[other]]
+            if bset.all_round:
+                # a disk's or sphere's own probes lie k delta outside it (k = 1, 2): only
+                # the other bodies can hold them
+                near, owner = near[other], owner[other]
+                limit = margin[owner]
+            else:
+                limit[other] = margin[owner[other]]
         ok[near[bset.signed_distance(points[near], owner) <= limit]] = False
         return ok
 
