@@ -4,9 +4,10 @@ Built once per mesh by :class:`fdfem.ib.colour.ColourField`, queried per body an
 so that the colour function only visits the cells near each body."""
 from __future__ import annotations
 
+import numba
 import numpy as np
 
-from fdfem.ib.body_set import ranges
+from fdfem.ib.buckets import box_buckets, bucket_id, next_bucket, pushed
 
 __all__ = ["CellIndex"]
 
@@ -62,30 +63,50 @@ class CellIndex:
 
     def query_many(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`query` of N boxes (N, dim) at once: (cells, box), the cells of box 0,
-        then of box 1, ..., each in the order ``query`` gives them."""
-        lo, hi = np.atleast_2d(lo), np.atleast_2d(hi)
+        then of box 1, ..., each in the order ``query`` gives them (one numba loop over
+        the boxes' buckets: the colour function asks every step for all bodies)."""
+        lo = np.ascontiguousarray(np.atleast_2d(lo), float)
+        hi = np.ascontiguousarray(np.atleast_2d(hi), float)
         none = np.zeros(0, dtype=np.int64)
         if len(self.centroids) == 0 or len(lo) == 0:
             return none, none
-        a = np.floor((lo - self.r_max - self.origin) / self.size).astype(np.int64)
-        b = np.floor((hi + self.r_max - self.origin) / self.size).astype(np.int64)
-        hit = ~(np.any(b < 0, axis=1) | np.any(a >= self.nb, axis=1))
-        a, b = np.clip(a, 0, self.nb - 1), np.clip(b, 0, self.nb - 1)
-        # one contiguous run of buckets per box and index of all but the last axis
-        box = np.flatnonzero(hit)
-        rows = np.zeros((len(box), 0), dtype=np.int64)
-        for k in range(self.dim - 1):      # the rows of each box, the first axes slowest
-            n_k = b[box, k] - a[box, k] + 1
-            rep = np.repeat(np.arange(len(box)), n_k)
-            within = np.arange(len(rep)) - np.repeat(np.cumsum(n_k) - n_k, n_k)
-            rows = np.column_stack([rows[rep], a[box[rep], k] + within])
-            box = box[rep]
-        first = self._ids(np.column_stack([rows, a[box, -1]]))
-        last = self._ids(np.column_stack([rows, b[box, -1]]))
-        starts, stops = self.offsets[first], self.offsets[last + 1]
-        cells = self.order[ranges(starts, stops)]
-        owner = np.repeat(box, stops - starts)
-        c = self.centroids[cells]
-        gap = np.linalg.norm(c - np.clip(c, lo[owner], hi[owner]), axis=1)
-        keep = gap <= self.radii[cells]
-        return cells[keep], owner[keep]
+        return _query_boxes(lo, hi, self.r_max, np.asarray(self.origin, float),
+                            np.asarray(self.size, float), self.nb, self.offsets, self.order,
+                            np.ascontiguousarray(self.centroids, float),
+                            np.ascontiguousarray(self.radii, float))
+
+
+@numba.njit(cache=True)
+def _query_boxes(lo: np.ndarray, hi: np.ndarray, r_max: float, origin: np.ndarray,
+                 size: np.ndarray, nb: np.ndarray, offsets: np.ndarray, order: np.ndarray,
+                 centroids: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cells of each box [lo, hi] whose centroid lies within its circumradius of the
+    box, box by box, the buckets in index order (the last axis fastest) and the cells
+    of a bucket in ``order``: the order of :meth:`CellIndex.query`."""
+    n, dim = lo.shape
+    strides = np.ones(dim, np.int64)
+    for k in range(dim - 2, -1, -1):
+        strides[k] = strides[k + 1] * nb[k + 1]
+    a = np.empty(dim, np.int64)
+    b = np.empty(dim, np.int64)
+    idx = np.empty(dim, np.int64)
+    cells = np.empty(1024, np.int64)
+    boxes = np.empty(1024, np.int64)
+    count = 0
+    for q in range(n):
+        if not box_buckets(lo[q] - r_max, hi[q] + r_max, origin, size, nb, a, b):
+            continue
+        idx[:] = a
+        while True:
+            bucket = bucket_id(idx, strides)
+            for j in range(offsets[bucket], offsets[bucket + 1]):
+                c = order[j]
+                s = 0.0
+                for k in range(dim):
+                    d = centroids[c, k] - min(max(centroids[c, k], lo[q, k]), hi[q, k])
+                    s += d * d
+                if np.sqrt(s) <= radii[c]:
+                    cells, boxes, count = pushed(cells, boxes, count, c, q)
+            if not next_bucket(idx, a, b):
+                break
+    return cells[:count], boxes[:count]

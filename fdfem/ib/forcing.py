@@ -39,7 +39,8 @@ interface cells.  In the finite-element setting:
 Who scatters: ``update`` writes ``u_ib`` on every local dof of the forcing cells
 (owned and ghost), adds ghost contributions to their owners and forward-scatters, so
 ``u_ib`` is consistent on all ranks on return.  Probe points are gathered on every
-rank and evaluated on the rank that owns the containing cell (one collective per call).
+rank, located among the owned cells (``fdfem.ib.point_location``) and evaluated on the
+rank that owns the containing cell (one collective per call).
 """
 from __future__ import annotations
 
@@ -52,6 +53,11 @@ from mpi4py import MPI
 
 from fdfem import compat
 from fdfem.ib.body_set import BodySet, ShapeGroups, sum_by_body
+from fdfem.ib.colour import AllBodyCells
+from fdfem.ib.force_moments import ForceMoments
+from fdfem.ib.forced_nodes import body_nodes, set_rows_in_order
+from fdfem.ib.point_location import CellLocator, LagrangeProbe
+from fdfem.ib.proximity import points_within
 from fdfem.ib.reconstruction import BodyState, angular_part, interface_velocity, rigid_velocity_at
 
 if typing.TYPE_CHECKING:  # pragma: no cover
@@ -62,15 +68,6 @@ __all__ = ["ImmersedForcing"]
 
 
 _NONE = np.zeros(0, np.int64)
-
-
-def _last_of_each(nodes: np.ndarray) -> np.ndarray:
-    """Positions of the last occurrence of every value of ``nodes`` (where a node that
-    several bodies force takes the value of the last one, as in a loop over bodies)."""
-    if len(nodes) == 0:
-        return _NONE
-    _, first_reversed = np.unique(nodes[::-1], return_index=True)
-    return len(nodes) - 1 - first_reversed
 
 
 class ImmersedForcing:
@@ -123,6 +120,7 @@ class ImmersedForcing:
         # the cells on boundaries with an imposed velocity are not forced (_release_boundary)
         self.bs = V.dofmap.index_map_bs
         self.cell_nodes = compat.cell_dof_layout(V)[0]
+        self._cell_nodes = np.ascontiguousarray(self.cell_nodes, np.int64)
         self.released_nodes = self._cells_around(
             _NONE if constrained_nodes is None else constrained_nodes)
         self.released_slip = [(self._cells_around(n), int(axis)) for n, axis in slip_nodes]
@@ -132,7 +130,16 @@ class ImmersedForcing:
         edges = [np.linalg.norm(verts[:, i] - verts[:, j], axis=1)
                  for i in range(verts.shape[1]) for j in range(i)]
         self.cell_size = np.max(edges, axis=0)        # longest edge h_K
-        self._tree = compat.bounding_box_tree(mesh, entities=np.arange(self.num_cells_owned))
+        # the probes' cells, and the velocity there (dolfinx's eval if not P1/P2 on affine cells)
+        self._locator = CellLocator(verts[:self.num_cells_owned])
+        family, degree, _ = compat.element_family_degree(V)
+        self._probe = (LagrangeProbe.build(self._locator, verts[:self.num_cells_owned],
+                                           self.cell_nodes, self.node_x, degree)
+                       if family == "P" else None)
+        # eq. (7) on the forcing cells alone (the forms below, assembled, if not P1/P2)
+        self.moments = (ForceMoments.build(verts[:self.num_cells_owned], self.cell_nodes,
+                                           self.node_x, degree) if family == "P" else None)
+        self._chi_dofs = compat.dg0_cell_dofs(self.chi.function_space)
 
         # eq. (7): per-cell moments of s and of u, tested with DG0 (compiled once)
         x = ufl.SpatialCoordinate(mesh)
@@ -197,28 +204,25 @@ class ImmersedForcing:
         n = len(bodies)
         bset = self._body_set(bodies)
         velocity, omega = self._rigid_motion(bodies)
-        internal = np.concatenate([np.asarray(c.internal_cells, np.int64) for c in cells] + [_NONE])
-        interface = np.concatenate([np.asarray(c.interface_cells, np.int64) for c in cells] + [_NONE])
-        owner_int = np.repeat(np.arange(n), [len(c.internal_cells) for c in cells])
-        owner_if = np.repeat(np.arange(n), [len(c.interface_cells) for c in cells])
-        lam_if = np.concatenate([np.asarray(c.lam, dtype=float) for c in cells] + [np.zeros(0)])
+        flat = (self.colour.all_cells if cells is getattr(self.colour, "cells", None)
+                else AllBodyCells.of(cells))
+        internal, owner_int = flat.internal, flat.internal_owner
+        interface, owner_if, lam_if = flat.interface, flat.interface_owner, flat.lam
 
         # body-wise cell size -> probe distance delta (one reduction for all bodies)
         h_local = np.zeros(n + 1)
-        np.maximum.at(h_local, owner_if, self.cell_size[interface])
+        starts = np.searchsorted(owner_if, np.arange(n + 1))    # cells body by body
+        some = np.flatnonzero(starts[:-1] < starts[1:])
+        if len(some):
+            h_local[some] = np.maximum.reduceat(self.cell_size[interface], starts[some])
         h_body = np.zeros_like(h_local)
         self.comm.Allreduce(h_local, h_body, op=MPI.MAX)
         h_body = h_body[:-1]
 
         # the nodes of each body's internal cells, and those of its interface cells that
-        # are not among them (sorted per body), as keys body * num_nodes + node
-        nn = max(self.num_nodes, 1)
-        npc = self.cell_nodes.shape[1]
-        key_int = np.unique(np.repeat(owner_int, npc) * nn + self.cell_nodes[internal].ravel())
-        key_if = np.unique(np.repeat(owner_if, npc) * nn + self.cell_nodes[interface].ravel())
-        key_if = key_if[~np.isin(key_if, key_int, assume_unique=True)]
-        b_int, n_int = key_int // nn, key_int % nn
-        b_if, n_if = key_if // nn, key_if % nn
+        # are not among them (sorted per body)
+        b_int, n_int, b_if, n_if = body_nodes(internal, owner_int, interface, owner_if,
+                                              self._cell_nodes, self.num_nodes, n)
         X = self.node_x[n_if]
         xb = bset.to_body(X, b_if)
         d = bset.signed_distance_body(xb, b_if)
@@ -231,9 +235,8 @@ class ImmersedForcing:
         order = np.argsort(b_in, kind="stable")
         b_in = b_in[order]
         inner = np.concatenate([n_int, n_if[inside]])[order]
-        last = _last_of_each(inner)
-        tgt[inner[last], :gdim] = rigid_velocity_at(self.node_x[inner[last]], bset.position[b_in[last]],
-                                                    velocity[b_in[last]], omega[b_in[last]])
+        set_rows_in_order(tgt, inner, rigid_velocity_at(self.node_x[inner], bset.position[b_in],
+                                                        velocity[b_in], omega[b_in]))
         wt[inner] = 1.0
         cnt[inner] = 1.0
         # the forcing cells on this rank's owned cells, for eq. (7)
@@ -274,13 +277,13 @@ class ImmersedForcing:
         beta = np.where(order > 0, 1.0, lam)
         zero_c = np.zeros((m, gdim))
         u_t = interface_velocity(d_out, u_s, u_p1, u_p2, zero_c, lam, delta, order)
-        last = _last_of_each(nodes)
-        tgt[nodes[last], :gdim] = u_t[last]
-        wt[nodes[last]] = beta[last, None]
+        set_rows_in_order(tgt, nodes, u_t)
+        set_rows_in_order(wt, nodes, np.repeat(beta[:, None], bs, axis=1))
         cnt[nodes] = 1.0
-        self.stats = {"eq3": int(np.sum(order == 2)), "eq4": int(np.sum(order == 1)),
-                      "eq5": int(np.sum(order == 0)), "inside": len(inner)}
-        self._residual_nodes = np.unique(inner) if n else np.zeros(0, np.int32)
+        counts = np.bincount(order, minlength=3)
+        self.stats = {"eq3": int(counts[2]), "eq4": int(counts[1]), "eq5": int(counts[0]),
+                      "inside": len(inner)}
+        self._residual_nodes = inner
 
         # ghosts -> owners (average of the ranks that computed a node), then forward
         for f in (self._target, self.weight, self._count):
@@ -294,7 +297,10 @@ class ImmersedForcing:
         for f in (self._target, self.weight):
             compat.ghost_update_forward(compat.petsc_vec(f))
         # the reported u_ib (eq. (5) with the current fluid velocity where blended)
-        self.u_ib.x.array[:] = self._target.x.array + (1.0 - self.weight.x.array) * u_fluid.x.array
+        u_ib = self.u_ib.x.array
+        np.subtract(1.0, self.weight.x.array, out=u_ib)
+        u_ib *= u_fluid.x.array
+        u_ib += self._target.x.array
 
     def _cells_around(self, nodes: np.ndarray) -> np.ndarray:
         """Owned nodes of the cells that have a node in ``nodes`` (local node numbers on
@@ -408,40 +414,45 @@ class ImmersedForcing:
     def _evaluate(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """u at points given by this rank, wherever they are (collective): (values, found)."""
         comm, gdim = self.comm, self.gdim
+        if comm.size == 1:
+            return self._local_values(u, points)
         counts = comm.allgather(len(points))
         offset = int(sum(counts[:comm.rank]))
-        total = int(sum(counts))
-        pts = np.zeros((total, 3))
-        local = np.zeros((len(points), 3))
-        local[:, :gdim] = points
-        if comm.size == 1:
-            pts = local
-        else:
-            comm.Allgatherv(local.ravel(), [pts.ravel(), np.array(counts) * 3])
-        vals = np.zeros((total, gdim + 1))
-        if total:
-            cells = compat.colliding_cells(self.mesh, self._tree, pts)
-            hit = np.flatnonzero(cells >= 0)
-            if len(hit):
-                vals[hit, :gdim] = compat.evaluate(u, pts[hit], cells[hit])[:, :gdim]
-                vals[hit, gdim] = 1.0
-        if comm.size > 1:
-            summed = np.zeros_like(vals)
-            comm.Allreduce(vals, summed, op=MPI.SUM)
-            vals = summed
-        mine = vals[offset:offset + len(points)]
+        pts = np.zeros((int(sum(counts)), gdim))
+        comm.Allgatherv(np.ascontiguousarray(points, float).ravel(),
+                        [pts.ravel(), np.array(counts) * gdim])
+        values, found = self._local_values(u, pts)
+        vals = np.column_stack([values, found.astype(float)])
+        summed = np.zeros_like(vals)
+        comm.Allreduce(vals, summed, op=MPI.SUM)
+        mine = summed[offset:offset + len(points)]
         n = mine[:, gdim]
-        found = n > 0
-        return mine[:, :gdim] / np.maximum(n, 1.0)[:, None], found
+        return mine[:, :gdim] / np.maximum(n, 1.0)[:, None], n > 0
+
+    def _local_values(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """u at the points (n, gdim) that an owned cell of this rank holds (0 elsewhere),
+        and which those are."""
+        if self._probe is not None:
+            values, cells = self._probe.locate_values(u.x.array.reshape(-1, self.bs), points)
+            return values[:, :self.gdim], cells >= 0
+        values = np.zeros((len(points), self.gdim))
+        cells = self._locator.locate(points)
+        hit = np.flatnonzero(cells >= 0)
+        if len(hit):
+            p3 = np.zeros((len(hit), 3))
+            p3[:, :self.gdim] = points[hit]
+            values[hit] = compat.evaluate(u, p3, cells[hit])[:, :self.gdim]
+        return values, cells >= 0
 
     def _outside_bodies(self, points: np.ndarray, bodies: typing.Sequence[BodyState],
                         bset: BodySet | None = None, probe_owner: np.ndarray | None = None,
                         h_body: np.ndarray | None = None) -> np.ndarray:
         """True where a point is outside every body (in the fluid as far as bodies go):
-        the points within each body's bounding radius of its centre (a k-d tree of the
-        points), tested with its signed distance.  Given the body each probe belongs to
-        (``probe_owner``) and the bodies' cell sizes (``h_body``), a probe closer than
-        h_b to another body b is not fluid either: it would read b's u_ib, which was
+        the points within each body's bounding radius of its centre
+        (``fdfem.ib.proximity``), tested with its signed distance.  Given the body each
+        probe belongs to (``probe_owner``) and the bodies' cell sizes (``h_body``), a
+        probe closer than h_b to another body b is not fluid either: it would read b's
+        u_ib, which was
         reconstructed from probes in this body's band, an explicit loop between the two
         reconstructions of a gap narrower than two cells (demos/dkt-2d.toml: equal and
         opposite forces on the two disks changing sign every step, then a kick of 175
@@ -449,22 +460,22 @@ class ImmersedForcing:
         ok = np.ones(len(points), dtype=bool)
         if not len(points) or not len(bodies):
             return ok
-        from scipy.spatial import cKDTree
         bset = bset if bset is not None else self._body_set(bodies)
         margin = (np.zeros(len(bodies)) if h_body is None or probe_owner is None
                   else np.asarray(h_body, float))
         radius = bset.attribute("bounding_radius") + margin
         centres = bset.position[:, :self.gdim]
-        lists = cKDTree(points).query_ball_point(centres, r=radius * (1.0 + 1e-9) + 1e-300)
-        owner = np.repeat(np.arange(len(bodies)), [len(x) for x in lists])
-        near = np.concatenate([np.asarray(x, np.int64) for x in lists] + [_NONE])
-        # the same test as body by body: |x - c| <= bounding radius (+ margin)
-        close = np.linalg.norm(points[near] - centres[owner], axis=1) <= radius[owner]
-        near, owner = near[close], owner[close]
+        near, owner = points_within(points, centres, radius)    # |x - c| <= radius
         limit = np.zeros(len(near))
         if probe_owner is not None and len(probe_owner):
             other = probe_owner[near] != owner
-            limit[other] = margin[owner[other]]
+            if bset.all_round:
+                # a disk's or sphere's own probes lie k delta outside it (k = 1, 2): only
+                # the other bodies can hold them
+                near, owner = near[other], owner[other]
+                limit = margin[owner]
+            else:
+                limit[other] = margin[owner[other]]
         ok[near[bset.signed_distance(points[near], owner) <= limit]] = False
         return ok
 
@@ -475,7 +486,13 @@ class ImmersedForcing:
     def _rigid_motion(self, bodies: typing.Sequence[BodyState]) -> tuple[np.ndarray, np.ndarray]:
         """Velocities (N, gdim) and angular velocities ((N,) in 2D, (N, 3) in 3D)."""
         g = self.gdim
-        velocity = np.array([np.asarray(b.velocity, float)[:g] for b in bodies]).reshape(-1, g)
+        try:      # the common case in one array each: equal lengths, scalar omega in 2D
+            velocity = np.array([b.velocity for b in bodies], float).reshape(len(bodies), -1)[:, :g]
+            omega = np.array([b.angular_velocity for b in bodies], float)
+            if (omega.ndim == 1 and g == 2) or (omega.shape[1:] == (3,) and g == 3):
+                return velocity, omega
+        except ValueError:
+            velocity = np.array([np.asarray(b.velocity, float)[:g] for b in bodies]).reshape(-1, g)
         omega = np.array([angular_part(b.angular_velocity, g) for b in bodies])
         return velocity, omega.reshape(-1) if g == 2 else omega.reshape(-1, 3)
 
@@ -507,8 +524,15 @@ class ImmersedForcing:
             self._u.x.array[:] = u_fluid.x.array
         g = self.gdim
         nrot = 1 if g == 2 else 3
-        rows = self.force_cell_rows(self._moment_form, self._moment_vec, self._cell_dof,
-                                    self.num_moments)
+        if self.moments is not None:
+            bs = self.bs
+            rows = self.moments.penalty_rows(
+                self._force_cells, self.chi_per_cell(), self.weight.x.array.reshape(-1, bs),
+                self._target.x.array.reshape(-1, bs), self._u.x.array.reshape(-1, bs),
+                float(self.gamma.value) / float(self.dt.value))
+        else:
+            rows = self.force_cell_rows(self._moment_form, self._moment_vec, self._cell_dof,
+                                        self.num_moments)
         rows[:, g + nrot:] *= self._force_lam[:, None]        # lambda u: the internal momentum
         total = self.body_totals(rows)
         rho = self.density
@@ -522,8 +546,19 @@ class ImmersedForcing:
         F = rho * total[:, :g] + dmom[:, :g]
         T = rho * total[:, g:g + nrot] + dmom[:, g:]
         if bodies is not None:                 # about each body's centre
-            T = self.about_centres(np.array([np.resize(b.centre, 3) for b in bodies]), F, T)
+            centres = np.zeros((len(bodies), 3))
+            centres[:, :g] = np.array([b.centre[:g] for b in bodies]).reshape(len(bodies), g)
+            T = self.about_centres(centres, F, T)
         return list(zip(F, T))
+
+    @property
+    def force_cells(self) -> np.ndarray:
+        """The owned forcing cells of the last update (eq. (7)), each of one body."""
+        return self._force_cells
+
+    def chi_per_cell(self) -> np.ndarray:
+        """chi = ceil(lambda) (eq. (2)) of every local cell, by cell index."""
+        return self.chi.x.array[self._chi_dofs]
 
     def force_cell_rows(self, form: fem.Form, vec, cell_dof: np.ndarray, width: int) -> np.ndarray:
         """Assemble ``form``, tested with a DG0 space of ``width`` components, into ``vec``
