@@ -32,11 +32,13 @@ log = get_logger(__name__)
 
 @dataclass
 class _Prescribed:
-    """A velocity prescribed on one group: the function holding it and its expression."""
+    """A velocity prescribed on one group: the function holding it, its expression, and
+    the nodes (blocks of V) of the group's cells with their coordinates (3, n)."""
     name: str
     value: fem.Function
     expression: VectorExpression
-    cells: np.ndarray
+    nodes: np.ndarray
+    points: np.ndarray
 
 
 class BoundarySet:
@@ -109,8 +111,9 @@ class BoundarySet:
                 expr = vector_expression(scene.boundaries[name].velocity, gdim,
                                          f"boundaries.{name}.velocity")
                 value = fem.Function(V)
-                cells = compat.facet_cells(mesh, facets)
-                entry = _Prescribed(name, value, expr, cells)
+                cell_nodes = np.unique(compat.cell_dof_layout(V)[0][compat.facet_cells(mesh, facets)])
+                points = compat.dof_coordinates(V)[cell_nodes].T.copy()
+                entry = _Prescribed(name, value, expr, cell_nodes, points)
                 self.prescribed.append(entry)
                 self._interpolate(entry, 0.0)
                 prescribed.append(self._dirichlet(space, V, sub is None, facets, value, fdim))
@@ -164,8 +167,13 @@ class BoundarySet:
         return sum(beta * inflow * ufl.inner(u, v) * ds(tag) for tag, beta in terms)
 
     def _interpolate(self, entry: _Prescribed, t: float) -> None:
+        """The prescribed velocity at time t on the nodes of the group's cells: the
+        Lagrange interpolation, evaluated at the nodes directly (dolfinx 0.5.2's
+        ``interpolate`` of a callable first fails in C++ and formats the cell array
+        into the error it catches, ~1 ms a step for the cavity's lid)."""
         entry.expression.t = t
-        entry.value.interpolate(entry.expression, entry.cells)
+        bs = entry.value.function_space.dofmap.index_map_bs
+        entry.value.x.array.reshape(-1, bs)[entry.nodes] = entry.expression(entry.points).T
         entry.value.x.scatter_forward()
 
     def update(self, t: float) -> None:
