@@ -87,7 +87,8 @@ class ImmersedBodies:
         self.hydro_torque = np.zeros((len(self.names), 3))
         self._placed = False
         self.fixed_colour = False         # True: lambda once (a mesh that follows the body)
-        self.cells = None
+        self.cells = None                 # each body's cells (BodyCells) at the last colour update
+        self.all_cells = None             # the same concatenated (AllBodyCells)
         # seconds summed over the run (bench/bench_immersed.py): colour function and cell
         # lists, u_ib (eqs 3-5), forces (eq. 7); the DEM part and the steady fixed point
         # are not split out (the driver's timings["bodies"] has the whole)
@@ -255,6 +256,7 @@ class ImmersedBodies:
         states = self.states()
         if (self.moving and not self.fixed_colour) or not self._placed:
             self.cells = self.colour.update([(s.shape, s.pose) for s in states])
+            self.all_cells = self.colour.all_cells
             self._placed = True
         t1 = time.perf_counter()
         self.forcing.update(states, u, self.cells)
@@ -269,6 +271,7 @@ class ImmersedBodies:
         t0 = time.perf_counter()
         states = self.states()
         self.cells = self.colour.update([(s.shape, s.pose) for s in states])
+        self.all_cells = self.colour.all_cells
         self._placed = True
         self.timings["colour"] += time.perf_counter() - t0
         return solve_steady_immersed(solver, self.forcing, states)
@@ -370,26 +373,27 @@ class ImmersedBodies:
 
     def _forced_region(self) -> tuple[np.ndarray, np.ndarray]:
         """Volume (N,) and inertia tensor (N, 3, 3) about the body centre of the forcing
-        cells (lambda > 0) of each body, per unit density (collective)."""
-        from fdfem.ib.body_set import sum_by_body
-        own = self.colour.num_owned
-        n = len(self.cells)
-        cells = np.concatenate([a for c in self.cells for a in (c.internal_cells, c.interface_cells)]
-                               + [np.zeros(0, np.int64)]).astype(np.int64)
-        body = np.repeat(np.arange(n), [len(c.internal_cells) + len(c.interface_cells)
-                                        for c in self.cells])
-        mine = cells < own
+        cells (lambda > 0) of each body, per unit density (collective): the cells' own
+        volumes at their centroids, summed by body (one bincount per moment)."""
+        every = self.all_cells
+        cells = np.concatenate([every.internal, every.interface])
+        body = np.concatenate([every.internal_owner, every.interface_owner])
+        mine = cells < self.colour.num_owned
         cells, body = cells[mine], body[mine]
+        n = len(self.cells)
         vol = self.colour.volumes[cells]
-        rel = np.zeros((len(cells), 3))
-        rel[:, :self.dim] = self.colour.centroids[cells] - self.rigid.position[body, :self.dim]
-        inertia = vol[:, None, None] * (np.einsum("ci,ci->c", rel, rel)[:, None, None]
-                                        * np.eye(3) - np.einsum("ci,cj->cij", rel, rel))
-        parts = np.column_stack([vol, inertia.reshape(-1, 9)])
-        local = sum_by_body(body, parts, n)
+        rel = self.colour.centroids[cells][:, :self.dim] - self.rigid.position[body, :self.dim]
+        # sum vol, sum vol r_i r_j (i <= j) by body; I = sum vol (|r|^2 delta - r r^T)
+        pairs = [(i, j) for i in range(self.dim) for j in range(i, self.dim)]
+        local = np.stack([np.bincount(body, vol, n)] +
+                         [np.bincount(body, vol * rel[:, i] * rel[:, j], n) for i, j in pairs], axis=1)
         total = np.zeros_like(local)
         self.colour.comm.Allreduce(local, total, op=MPI.SUM)
-        return total[:, 0], total[:, 1:].reshape(n, 3, 3)
+        second = np.zeros((n, 3, 3))
+        for k, (i, j) in enumerate(pairs):
+            second[:, i, j] = second[:, j, i] = total[:, 1 + k]
+        inertia = np.trace(second, axis1=1, axis2=2)[:, None, None] * np.eye(3) - second
+        return total[:, 0], inertia
 
     # -- checkpoint state (the Stateful protocol of fdfem.io.checkpoint) ------------------
     # name in the checkpoint -> attribute; per-body arrays, the same on every rank
