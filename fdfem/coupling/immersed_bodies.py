@@ -375,9 +375,10 @@ class ImmersedBodies:
         """Volume (N,) and inertia tensor (N, 3, 3) about the body centre of the forcing
         cells (lambda > 0) of each body, per unit density (collective): the cells' own
         volumes at their centroids, summed by body (one bincount per moment)."""
+        from fdfem.ib.body_set import sum_by_body
         every = self.all_cells
-        cells = np.concatenate([every.internal, every.interface])
-        body = np.concatenate([every.internal_owner, every.interface_owner])
+        cells = np.concatenate([every.internal, every.interface]).astype(np.int64)
+        body = np.concatenate([every.internal_owner, every.interface_owner]).astype(np.int64)
         mine = cells < self.colour.num_owned
         cells, body = cells[mine], body[mine]
         n = len(self.cells)
@@ -385,8 +386,8 @@ class ImmersedBodies:
         rel = self.colour.centroids[cells][:, :self.dim] - self.rigid.position[body, :self.dim]
         # sum vol, sum vol r_i r_j (i <= j) by body; I = sum vol (|r|^2 delta - r r^T)
         pairs = [(i, j) for i in range(self.dim) for j in range(i, self.dim)]
-        local = np.stack([np.bincount(body, vol, n)] +
-                         [np.bincount(body, vol * rel[:, i] * rel[:, j], n) for i, j in pairs], axis=1)
+        local = sum_by_body(body, np.column_stack([vol] + [vol * rel[:, i] * rel[:, j]
+                                                         for i, j in pairs]), n)
         total = np.zeros_like(local)
         self.colour.comm.Allreduce(local, total, op=MPI.SUM)
         second = np.zeros((n, 3, 3))

@@ -412,22 +412,32 @@ class ImmersedForcing:
         return self._u
 
     def _evaluate(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """u at points given by this rank, wherever they are (collective): (values, found)."""
+        """u at points given by this rank, wherever they are (collective): (values, found).
+        Each rank first reads its own points in its owned cells; only the points none
+        of them holds (next to the partition boundary: a few per cent) are gathered and
+        read by every rank, their values summed over ranks (a point on a shared face,
+        found by two ranks, gets the mean of equal values)."""
         comm, gdim = self.comm, self.gdim
+        values, found = self._local_values(u, points)
         if comm.size == 1:
-            return self._local_values(u, points)
-        counts = comm.allgather(len(points))
+            return values, found
+        lost = np.flatnonzero(~found)
+        counts = comm.allgather(len(lost))
+        if not sum(counts):
+            return values, found
         offset = int(sum(counts[:comm.rank]))
         pts = np.zeros((int(sum(counts)), gdim))
-        comm.Allgatherv(np.ascontiguousarray(points, float).ravel(),
+        comm.Allgatherv(np.ascontiguousarray(points[lost], float).ravel(),
                         [pts.ravel(), np.array(counts) * gdim])
-        values, found = self._local_values(u, pts)
-        vals = np.column_stack([values, found.astype(float)])
+        there, hit = self._local_values(u, pts)
+        vals = np.column_stack([there, hit.astype(float)])
         summed = np.zeros_like(vals)
         comm.Allreduce(vals, summed, op=MPI.SUM)
-        mine = summed[offset:offset + len(points)]
+        mine = summed[offset:offset + len(lost)]
         n = mine[:, gdim]
-        return mine[:, :gdim] / np.maximum(n, 1.0)[:, None], n > 0
+        values[lost] = mine[:, :gdim] / np.maximum(n, 1.0)[:, None]
+        found[lost] = n > 0
+        return values, found
 
     def _local_values(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """u at the points (n, gdim) that an owned cell of this rank holds (0 elsewhere),
