@@ -40,7 +40,7 @@ def _steps(sim, check):
         check(sim)
 
 
-def _check_state(sim) -> None:
+def _check_state(sim, side: float = SIDE) -> None:
     """No NaN in the flow or the bodies; no body overlaps a wall or another body by more
     than 3 % of its radius, or, with a collision zone, comes closer than the zone less 3 %
     of its radius; every centre inside the cavity."""
@@ -51,14 +51,14 @@ def _check_state(sim) -> None:
     radius = sim.bodies.radius                 # the disks' own radii
     zone = sim.scene.contact.collision_zone
     x = r.position[:, :2]
-    wall = np.min([x[:, 0], SIDE - x[:, 0], x[:, 1], SIDE - x[:, 1]], axis=0) - radius
+    wall = np.min([x[:, 0], side - x[:, 0], x[:, 1], side - x[:, 1]], axis=0) - radius
     assert np.all(wall > zone - 0.03 * radius), \
         f"step {sim.steps_done}: body {int(np.argmin(wall / radius))} overlaps a wall by " \
         f"{-wall.min() / radius[0]:.3f} r"
     gaps = pair_gaps(x, radius)
     assert np.all(gaps > zone - 0.03 * radius), \
         f"step {sim.steps_done}: body {int(np.argmin(gaps))} overlaps another by {-gaps.min() / radius[0]:.3f} r"
-    assert np.all((x > 0.0) & (x < SIDE)), f"step {sim.steps_done}: a centre left the cavity"
+    assert np.all((x > 0.0) & (x < side)), f"step {sim.steps_done}: a centre left the cavity"
 
 
 # -- the lattice of a population in a fluid scene -------------------------------------------
@@ -258,3 +258,59 @@ def test_a_settling_row_of_disks_stays_quiet():
     assert max(peak) < 0.03, f"peak |v| {max(peak):.3g} m/s"
     v = sim.bodies.rigid.velocity[:, 1]
     assert np.all(v < 0) and np.all(v > -0.02)     # settling, slower than a single disk (26 mm/s)
+
+
+# a row of 5 disks (d 6 mm = 4.8 h, h 1.25 mm) across a 45.6 mm still cavity, 2.6 mm
+# (2.1 h) from each other and from the side walls: just outside the collision zone
+# (2.5 mm), the gap at which the disks of the scene come to rest against each other and
+# the walls.  All the fluid under the row must pass through the five narrow gaps: its
+# true drag is c ~ 200-550 N s/m^2 per disk (W / v of the settling row), c dt / m = 7-20.
+SLOT = ["boundaries.lid.velocity=[0, 0]", "mesh.params={side = 0.0456}", "bodies.count=5",
+        "bodies.lattice_spacing=0.0086", "bodies.lattice_origin=[0.0056, 0.02]",
+        "output.fields=false", "output.plots=false"]
+COUPLED = ['time.scheme="coupled"', "immersed.virtual_mass=64"]
+
+
+def _slot_row(extra: list[str], steps: int) -> tuple[float, np.ndarray]:
+    """Peak |v| of any disk over ``steps`` steps of the row at the zone gap (every step
+    sound), and the disks' final v_y."""
+    from fdfem.simulation import Simulation
+    sim = Simulation(load_scene(SCENE, SLOT + [f"time.t_end={steps * 0.002}"] + extra))
+    sim._record()
+    peak = []
+
+    def check(s):
+        _check_state(s, 0.0456)
+        peak.append(float(np.linalg.norm(s.bodies.rigid.velocity[:, :2], axis=1).max()))
+
+    _steps(sim, check)
+    return max(peak), sim.bodies.rigid.velocity[:, 1].copy()
+
+
+@pytest.mark.serial
+def test_a_row_at_the_zone_gap_settles_quietly_with_the_coupled_scheme():
+    """The row at the zone gap with the monolithic scheme and C_v 64, 80 steps: no
+    disk faster than 0.03 m/s (measured 0.0014 m/s), the row settling at 0.5-1.4 mm/s.
+    Its drag answers the velocity of the step before (one step), stable for c dt <
+    2 (m + 2 M_v): C_v 8 diverges at step 11 (17 m/s), C_v 16 reaches 7.5 m/s, C_v 32
+    is quiet (docs/notes-burst.md)."""
+    peak, v = _slot_row(COUPLED, 80)
+    assert peak < 0.03, f"peak |v| {peak:.3g} m/s"
+    assert np.all(v < 0) and np.all(v > -0.005)     # settling, 5x slower than the row of 4
+
+
+@pytest.mark.serial
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="projection: the squeeze drag at the zone gap is "
+                   "lagged (docs/notes-burst.md); the bursts of demos/disks-cavity.toml")
+def test_a_row_at_the_zone_gap_settles_quietly_with_the_projection_scheme():
+    """The same row with the projection scheme (the scene's, C_v 8), 60 steps: measured,
+    the row's collective oscillation (period 12 steps) doubles every 6 steps from step 10
+    to 1.85 m/s at step 58, the bursts of the 50-disk scene.  The projection's correction
+    also moves the fluid inside the disks, so the squeeze pressure builds up over several
+    steps: a drag lagged by two steps (~72 of the true 200-550 N s/m^2), unstable once
+    c dt exceeds the disk's mass, whatever the virtual mass; dt / 4, C_v 512,
+    reconstruction order 0 or 1, no collision zone and no gap release fail the same way,
+    rho_s/rho_f 10 (m x 5) settles.  Strict: a fix of the projection coupling makes this
+    test pass, and then the marker must go."""
+    peak, _ = _slot_row([], 60)
+    assert peak < 0.03, f"peak |v| {peak:.3g} m/s"
