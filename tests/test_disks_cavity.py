@@ -293,7 +293,7 @@ def test_a_row_at_the_zone_gap_settles_quietly_with_the_coupled_scheme():
     disk faster than 0.03 m/s (measured 0.0014 m/s), the row settling at 0.5-1.4 mm/s.
     Its drag answers the velocity of the step before (one step), stable for c dt <
     2 (m + 2 M_v): C_v 8 diverges at step 11 (17 m/s), C_v 16 reaches 7.5 m/s, C_v 32
-    is quiet (docs/notes-burst.md)."""
+    is quiet (docs/method.md, "The bursts after the lid stops")."""
     peak, v = _slot_row(COUPLED, 80)
     assert peak < 0.03, f"peak |v| {peak:.3g} m/s"
     assert np.all(v < 0) and np.all(v > -0.005)     # settling, 5x slower than the row of 4
@@ -301,7 +301,7 @@ def test_a_row_at_the_zone_gap_settles_quietly_with_the_coupled_scheme():
 
 @pytest.mark.serial
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason="projection: the squeeze drag at the zone gap is "
-                   "lagged (docs/notes-burst.md); the bursts of demos/disks-cavity.toml")
+                   "lagged (docs/method.md, 'The bursts after the lid stops'); the bursts of demos/disks-cavity.toml")
 def test_a_row_at_the_zone_gap_settles_quietly_with_the_projection_scheme():
     """The same row with the projection scheme (the scene's, C_v 8), 60 steps: measured,
     the row's collective oscillation (period 12 steps) doubles every 6 steps from step 10
