@@ -217,7 +217,7 @@ class WallGaps:
         planes = self.planes.get(name)
         if planes is None:
             return self.walls[name].distance(centres)[0]
-        return np.min([(centres - p.point) @ p.normal for p in planes], axis=0)
+        return np.min([p.distance(centres)[0] for p in planes], axis=0)
 
     def body_gaps(self, samples: list[np.ndarray]) -> dict[str, np.ndarray]:
         """{``gap_<group>``: (N,) gap of each body}, ``samples`` the world surface points

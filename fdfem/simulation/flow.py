@@ -315,12 +315,13 @@ class Simulation(SteppedRun):
         wall += timings["setup"]          # wall time of the whole run, set-up included
         timings["other"] = max(wall - sum(timings.values()), 0.0)
         quantities = self.monitor.quantities()
+        series = self.body_series() if self.bodies is not None else {}   # built once
         if self.bodies is not None:
             quantities.update(self.bodies.quantities(self.solver.u))
-            quantities.update(self._motion_quantities())
+            quantities.update(self._motion_quantities(series))
             quantities.update(self._history_quantities())
         if self.frame is not None and self.body_rows:
-            quantities.update(self.frame.quantities(self.body_series()))
+            quantities.update(self.frame.quantities(series))
         steady = self.scene.time.scheme == "steady"
         return {
             "scene": self.scene.name,
@@ -339,34 +340,35 @@ class Simulation(SteppedRun):
             "quantities": quantities,
         }
 
-    def _motion_quantities(self) -> dict[str, float]:
+    def _motion_quantities(self, series: dict[str, np.ndarray]) -> dict[str, float]:
         """t_reversal, omega_*_late (a pinned body) or the contact quantities (a free
         body) of a scene with one body; t_kiss, t_tumble, min_gap of a scene with two
-        free round bodies (drafting, kissing, tumbling); from the recorded series."""
+        free round bodies (drafting, kissing, tumbling); from the recorded ``series``
+        (``body_series()``)."""
         from fdfem.coupling.body_quantities import pair_quantities, single_body_quantities
         from fdfem.dem.integrator import FREE, MOTIONS
         rigid = self.bodies.rigid
         if len(self.bodies.names) == 2 and np.all(rigid.motion == FREE) and np.all(rigid.round):
-            return pair_quantities(self.body_series(), [float(r) for r in self.bodies.radius])
+            return pair_quantities(series, [float(r) for r in self.bodies.radius])
         if len(self.bodies.names) != 1:
             return {}
         code = int(rigid.motion[0])
         motion = next(name for name, c in MOTIONS.items() if c == code)
         moving = [n for n, bc in self.scene.boundaries.items() if bc.type == "moving_wall"]
-        out = single_body_quantities(self.body_series(), motion, self.scene.analysis.start,
+        out = single_body_quantities(series, motion, self.scene.analysis.start,
                                      moving, float(self.bodies.radius[0]))
         if self.scene.analysis.reference_series and code == FREE:
-            out.update(self._reference_series_quantities())
+            out.update(self._reference_series_quantities(series))
         return out
 
-    def _reference_series_quantities(self) -> dict[str, float]:
+    def _reference_series_quantities(self, series: dict[str, np.ndarray]) -> dict[str, float]:
         """v_peak, t_floor, rms_error_v of the one free body against
         ``analysis.reference_series`` (fdfem.coupling.settling_quantities)."""
         from fdfem.coupling.settling_quantities import floor_settling_quantities
         from fdfem.dem.population import collision_zone
         fluid = self.scene.fluid
         return floor_settling_quantities(
-            self.body_series(), float(self.bodies.radius[0]), collision_zone(self.scene),
+            series, float(self.bodies.radius[0]), collision_zone(self.scene),
             self.scene.analysis.reference_series, fluid.density, fluid.viscosity * fluid.density)
 
     def series(self) -> dict[str, np.ndarray]:
