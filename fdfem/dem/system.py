@@ -34,6 +34,7 @@ import numpy as np
 
 from fdfem.dem.contact_law import HIST, ContactModel
 from fdfem.dem.integrator import FREE
+from fdfem.dem.kernel_call import KernelCall
 from fdfem.dem.kernels import (contact_forces, contact_substep, next_substep, open_substep,
                                rebuild_lists, sphere_bodies, substeps)
 from fdfem.dem.narrow_phase import curved_wall_forces, shaped_forces
@@ -143,6 +144,11 @@ class DemSystem:
         self.dashpot = np.zeros((2, n, 3))
         self.damping_impulse = np.zeros((n, 3))   # of the last advance
         self.counts = np.zeros(3, np.int64)
+        # the kernels that take the tuples of arrays below, typed once for these arrays
+        self._rebuild_lists, self._contact_forces, self._substeps = (
+            KernelCall(rebuild_lists), KernelCall(contact_forces), KernelCall(substeps))
+        self._open_substep, self._contact_substep, self._next_substep = (
+            KernelCall(open_substep), KernelCall(contact_substep), KernelCall(next_substep))
         self.fast = bool(b.round.all() and not self.curved_walls and not b.has_prescribed)
         split = (comm is not None and comm.size > 1 and self.fast and self.search
                  and n >= split_min_bodies * comm.size)
@@ -204,7 +210,7 @@ class DemSystem:
     def _rebuild(self) -> None:
         b = self.bodies
         while True:
-            m = rebuild_lists(b.position, b.radius, self.skin, self._lists(), self._walls())
+            m = self._rebuild_lists(b.position, b.radius, self.skin, self._lists(), self._walls())
             if m >= 0:
                 break
             self._grow(-m)
@@ -253,8 +259,8 @@ class DemSystem:
             self.cforce[:] = 0.0
             self.ctorque[:] = 0.0
             return 0
-        c = contact_forces(self._body_arrays(), self._loads(), self._lists(), self._walls(),
-                           self.par, self.dt)
+        c = self._contact_forces(self._body_arrays(), self._loads(), self._lists(),
+                                 self._walls(), self.par, self.dt)
         if self.comm:
             c = self._sum_over_ranks(c)
         if self.curved_walls:
@@ -381,8 +387,9 @@ class DemSystem:
         done = 0
         while done < n:
             self.counts[1] = 0
-            k = substeps(n - done, h, b.dim, self.search, self.skin, self._body_arrays(),
-                         self._loads(), self._lists(), self._walls(), self.par, self.counts)
+            k = self._substeps(n - done, h, b.dim, self.search, self.skin, self._body_arrays(),
+                               self._loads(), self._lists(), self._walls(), self.par,
+                               self.counts)
             done += k
             self.num_contacts = int(self.counts[0])
             if self.counts[1] < 0:  # grow, then finish the interrupted step here
@@ -409,7 +416,7 @@ class DemSystem:
         others = others[(others >= x.lo) & (others < x.hi)]
         self._contact_loads[:, :x.lo] = 0.0         # others' rows: only ghost loads add up here
         self._contact_loads[:, x.hi:] = 0.0
-        moved = open_substep(h, b.dim, self.skin, bodies, loads, lists, idx)
+        moved = self._open_substep(h, b.dim, self.skin, bodies, loads, lists, idx)
         for s in range(n):
             if x.ghost_states(b.position, b.velocity, b.omega, moved):
                 x.gather_positions(b.position)
@@ -417,11 +424,11 @@ class DemSystem:
                 lists = self._lists()
                 x.set_ghosts(self.pair_i[:self.npairs[0]], self.pair_j[:self.npairs[0]])
                 x.ghost_states(b.position, b.velocity, b.omega, False)
-            contact_substep(False, h, self.search, self.skin, bodies, loads, lists, walls,
-                            self.par, self.counts)
+            self._contact_substep(False, h, self.search, self.skin, bodies, loads, lists,
+                                  walls, self.par, self.counts)
             self._contact_loads[:, x.ghosts] = 0.0   # the owner has the full loads
-            moved = next_substep(s == n - 1, h, b.dim, self.skin, sphere, others, bodies, loads,
-                                 lists, idx)
+            moved = self._next_substep(s == n - 1, h, b.dim, self.skin, sphere, others,
+                                       bodies, loads, lists, idx)
         x.gather_state(b, (self.cforce, self.ctorque))
         self.num_contacts = self._touching()
 
