@@ -10,8 +10,8 @@ HFDIB) and in the mesh (``demos/vortex-street-bodyfitted.toml``), against the Ro
     mpirun -n 2 .venv/bin/python demos/vortex_street_sweep.py --out results/vortex-street
     .venv/bin/python demos/vortex_street_sweep.py --re 100 --set time.t_end=40 --set analysis.start=25
 
-Each run is a full unsteady simulation (3-10 minutes at the scenes' D/20); run it
-once in the background.  The figures in docs/method.md (docs/figures/vortex_street.png)
+Each run is a full unsteady simulation (3-4 minutes immersed, 1 minute body-fitted, on
+1 rank); run it once in the background.  The figures in docs/method.md (docs/figures/vortex_street.png)
 are the scenes as shipped, run by ``fdfem.sweep`` (one process per case, resumable) and
 collected here:
 

@@ -1,7 +1,7 @@
 """The shipped vortex street against the unbounded 2D literature (benchmarks.json
-``cylinder_unbounded_2d``), and its Re = 1000 run to the end (``make validate``: 3-8 min
-a run on 1 rank).  The coarse CI guard of the Re 1000 blow-up's cause is
-tests/test_backflow.py."""
+``cylinder_unbounded_2d``), and its Re = 1000 run to the end against the body-fitted
+twin (``make validate``: 2-5 min a run on 1 rank).  The coarse CI guard of the Re 1000
+blow-up's cause is tests/test_backflow.py."""
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +12,12 @@ from fdfem.scene.schema import load_scene
 from fdfem.simulation import Simulation
 
 SCENE = Path(__file__).resolve().parents[1] / "demos" / "vortex-street.toml"
+TWIN = SCENE.with_name("vortex-street-bodyfitted.toml")
 
 
-def _run(re: float) -> tuple[dict, Simulation]:
-    scene = load_scene(SCENE, [f"flow.reynolds={re}", "output.fields=false", "output.plots=false"])
+def _run(re: float, scene_file: Path = SCENE) -> tuple[dict, Simulation]:
+    scene = load_scene(scene_file, [f"flow.reynolds={re}", "output.fields=false",
+                                    "output.plots=false"])
     sim = Simulation(scene)
     return sim.run(progress=False)["quantities"], sim
 
@@ -23,8 +25,8 @@ def _run(re: float) -> tuple[dict, Simulation]:
 @pytest.mark.slow
 @pytest.mark.parametrize("re", [100, 150])
 def test_unconfined_cylinder_matches_unbounded_values(re):
-    """St and Cd_mean within 2 % of Qu et al. (2013) (measured at Re 100: -0.1 % and
-    +0.04 %; the old 24 D wide scene: +4.0 % and +5.2 %)."""
+    """St and Cd_mean within 2 % of Qu et al. (2013) (measured at Re 100: -0.3 % and
+    +0.5 %, at Re 150 -0.4 % and +0.05 %; the old 24 D wide scene: +4.0 % and +5.2 %)."""
     ref = benchmarks()["cylinder_unbounded_2d"]["reference"][str(re)]
     q, _ = _run(re)
     assert q["periods"] >= 4
@@ -33,11 +35,14 @@ def test_unconfined_cylinder_matches_unbounded_values(re):
 
 
 @pytest.mark.slow
-def test_re1000_runs_to_the_end():
+def test_re1000_runs_to_the_end_within_4_percent_of_the_twin():
     """The immersed street at Re = 1000 (blew up at t = 67.5 before the backflow term):
-    completed, velocities bounded by a few U, shedding."""
+    completed, velocities bounded by a few U, and St within 4 % of the body-fitted twin
+    run here (measured: 0.2431 against 0.2347, +3.6 %; at the former dt 0.04: +5.2 %)."""
     q, sim = _run(1000)
     assert sim.status == "completed"
     assert np.all(np.isfinite(sim.series()["Cd"]))
     assert float(np.abs(sim.solver.u.x.array).max()) < 5.0
-    assert 0.2 < q["St"] < 0.3
+    twin, _ = _run(1000, TWIN)
+    assert q["periods"] >= 6 and twin["periods"] >= 6
+    assert q["St"] == pytest.approx(twin["St"], rel=0.04)
