@@ -35,6 +35,17 @@ def _field(V, dim: int) -> fem.Function:
     return u
 
 
+def locator_holds(locator: CellLocator, pts: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Is each point (where its cell >= 0) in its cell, by the barycentric coordinates?"""
+    ok = cells >= 0
+    c, x = cells[ok], pts[ok, :locator.dim]
+    xi = np.einsum("nij,nj->ni", locator.inv[c], x - locator.v0[c])
+    lam = np.column_stack([1.0 - xi.sum(axis=1), xi])
+    inside = np.ones(len(cells), bool)
+    inside[ok] = lam.min(axis=1) >= -1e-12
+    return inside
+
+
 @pytest.mark.parametrize("dim, degree", [(2, 1), (2, 2), (3, 2)])
 def test_locator_and_probe_match_dolfinx(dim, degree):
     """Cells found for random points (some outside the mesh, some on cell vertices) are
@@ -64,6 +75,12 @@ def test_locator_and_probe_match_dolfinx(dim, degree):
     both, cells = probe.locate_values(u.x.array.reshape(-1, dim), pts)
     assert np.array_equal(cells, mine) and np.array_equal(both[hit], values)
     assert np.all(both[mine < 0] == 0.0)
+    # guessed cells (last step's): a right guess is kept, a wrong one or none searched
+    guess = np.where(rng.uniform(size=len(pts)) < 0.5, mine, rng.integers(-1, owned, len(pts)))
+    guessed, cells = probe.locate_values(u.x.array.reshape(-1, dim), pts, guess)
+    assert np.array_equal(cells >= 0, mine >= 0)
+    assert np.all(locator_holds(locator, pts, cells))
+    assert np.abs(guessed - both).max() < 1e-13 * max(1.0, np.abs(both).max())
     assert len(locator.locate(pts[:0])) == 0                  # no probes (order 0): no points
     assert probe.locate_values(u.x.array.reshape(-1, dim), pts[:0])[0].shape == (0, dim)
     assert probe.values(u.x.array.reshape(-1, dim), pts[:0], mine[:0]).shape == (0, dim)

@@ -138,6 +138,9 @@ class ImmersedForcing:
         self._probe = (LagrangeProbe.build(self._locator, verts[:self.num_cells_owned],
                                            self.cell_nodes, self.node_x, degree)
                        if family == "P" else None)
+        # each node's probes' cells at the last step (-1: none on this rank): tried first,
+        # as the bodies move a fraction of a cell per step
+        self._probe_cells = np.full((self.num_nodes, 2), -1, np.int32)
         # eq. (7) on the forcing cells alone (the forms below, assembled, if not P1/P2)
         self.moments = (ForceMoments.build(verts[:self.num_cells_owned], self.cell_nodes,
                                            self.node_x, degree) if family == "P" else None)
@@ -261,7 +264,11 @@ class ImmersedForcing:
         m = len(nodes)
         allp = (np.vstack([r_s + delta[:, None] * nrm_out, r_s + 2 * delta[:, None] * nrm_out])
                 if need else np.zeros((0, gdim)))
-        values, found = self._evaluate(u_fluid, allp)
+        guess = (self._probe_cells[nodes].T.ravel() if need and self._probe is not None
+                 else None)
+        values, found, cells_here = self._evaluate(u_fluid, allp, guess)
+        if guess is not None:
+            self._probe_cells[nodes] = cells_here.reshape(2, m).T
         probe_owner = np.concatenate([b_out, b_out]) if need else _NONE
         in_fluid = found & self._outside_bodies(allp, bodies, bset, probe_owner, h_body)
 
@@ -422,40 +429,45 @@ class ImmersedForcing:
         self._u.interpolate(u)
         return self._u
 
-    def _evaluate(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """u at points given by this rank, wherever they are (collective): (values, found).
-        Each rank first reads its own points in its owned cells; only the points none
+    def _evaluate(self, u: fem.Function, points: np.ndarray, guess: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """u at points given by this rank, wherever they are (collective): (values, found,
+        the owned cell of each point on this rank or -1).  Each rank first reads its own
+        points in its owned cells (trying the cells ``guess`` first); only the points none
         of them holds (next to the partition boundary: a few per cent) are gathered and
         read by every rank, their values summed over ranks (a point on a shared face,
         found by two ranks, gets the mean of equal values)."""
         comm, gdim = self.comm, self.gdim
-        values, found = self._local_values(u, points)
+        values, cells = self._local_values(u, points, guess)
+        found = cells >= 0
         if comm.size == 1:
-            return values, found
+            return values, found, cells
         lost = np.flatnonzero(~found)
         counts = comm.allgather(len(lost))
         if not sum(counts):
-            return values, found
+            return values, found, cells
         offset = int(sum(counts[:comm.rank]))
         pts = np.zeros((int(sum(counts)), gdim))
         comm.Allgatherv(np.ascontiguousarray(points[lost], float).ravel(),
                         [pts.ravel(), np.array(counts) * gdim])
-        there, hit = self._local_values(u, pts)
-        vals = np.column_stack([there, hit.astype(float)])
+        there, cells_there = self._local_values(u, pts)
+        vals = np.column_stack([there, (cells_there >= 0).astype(float)])
         summed = np.zeros_like(vals)
         comm.Allreduce(vals, summed, op=MPI.SUM)
         mine = summed[offset:offset + len(lost)]
         n = mine[:, gdim]
         values[lost] = mine[:, :gdim] / np.maximum(n, 1.0)[:, None]
         found[lost] = n > 0
-        return values, found
+        return values, found, cells
 
-    def _local_values(self, u: fem.Function, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _local_values(self, u: fem.Function, points: np.ndarray, guess: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
         """u at the points (n, gdim) that an owned cell of this rank holds (0 elsewhere),
-        and which those are."""
+        and that cell (-1: none); ``guess``: a cell to try first for each point."""
         if self._probe is not None:
-            values, cells = self._probe.locate_values(u.x.array.reshape(-1, self.bs), points)
-            return values[:, :self.gdim], cells >= 0
+            values, cells = self._probe.locate_values(u.x.array.reshape(-1, self.bs), points,
+                                                      guess)
+            return values[:, :self.gdim], cells
         values = np.zeros((len(points), self.gdim))
         cells = self._locator.locate(points)
         hit = np.flatnonzero(cells >= 0)
@@ -463,7 +475,7 @@ class ImmersedForcing:
             p3 = np.zeros((len(hit), 3))
             p3[:, :self.gdim] = points[hit]
             values[hit] = compat.evaluate(u, p3, cells[hit])[:, :self.gdim]
-        return values, cells >= 0
+        return values, cells
 
     def _outside_bodies(self, points: np.ndarray, bodies: typing.Sequence[BodyState],
                         bset: BodySet | None = None, probe_owner: np.ndarray | None = None,

@@ -208,19 +208,27 @@ def _evaluate(points: np.ndarray, cells: np.ndarray, v0: np.ndarray, inv: np.nda
 def _locate_evaluate(points: np.ndarray, origin: np.ndarray, size: float, shape: np.ndarray,
                      strides: np.ndarray, offsets: np.ndarray, bucket_cells: np.ndarray,
                      v0: np.ndarray, inv: np.ndarray, tolerance: float, cell_nodes: np.ndarray,
-                     values: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     values: np.ndarray, edges: np.ndarray,
+                     guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The cell of each point (-1: none) and the field there (0 where none), in one pass
-    over the points: the cell's map is read once, while it is in the cache."""
+    over the points: the cell's map is read once, while it is in the cache.  A point's
+    ``guess`` (a cell, -1: none; an empty array: no guesses) is tried first."""
     cells = np.empty(len(points), np.int32)
     out = np.zeros((len(points), values.shape[1]))
     lam = np.empty(points.shape[1] + 1)
+    guessed = len(guess) == len(points)
     for p in range(len(points)):
-        c = _cell_of(points, p, origin, size, shape, strides, offsets, bucket_cells, v0, inv,
-                     tolerance)
+        c = guess[p] if guessed else -1
+        if c < 0 or _smallest_barycentric(points, p, v0, inv, c) < -tolerance:
+            c = _cell_of(points, p, origin, size, shape, strides, offsets, bucket_cells, v0,
+                         inv, tolerance)
         cells[p] = c
         if c >= 0:
             _value_at(points, p, c, v0, inv, cell_nodes, values, edges, lam, out)
     return out, cells
+
+
+_NO_GUESS = np.zeros(0, np.int32)
 
 
 class LagrangeProbe:
@@ -247,16 +255,20 @@ class LagrangeProbe:
             return None
         return cls(locator, np.asarray(cell_nodes)[:len(vertices)], degree)
 
-    def locate_values(self, values: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def locate_values(self, values: np.ndarray, points: np.ndarray,
+                      guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(field (n, bs), cells (n,)): :meth:`CellLocator.locate` and :meth:`values` in
-        one pass; the field is 0 at points that no cell holds (cell -1)."""
+        one pass; the field is 0 at points that no cell holds (cell -1).  ``guess``
+        (n,): a cell to try first for each point (-1: none), e.g. last step's."""
         L = self.locator
         if len(points) == 0 or L.num_cells == 0:
             return np.zeros((len(points), np.shape(values)[1])), np.full(len(points), -1, np.int32)
         pts = np.ascontiguousarray(np.asarray(points, float).reshape(len(points), -1)[:, :L.dim])
         return _locate_evaluate(pts, L.origin, L.size, L.shape, L.strides, L.offsets, L.cells,
                                 L.v0, L.inv, L.tolerance, self.cell_nodes,
-                                np.ascontiguousarray(values, float), self.edges)
+                                np.ascontiguousarray(values, float), self.edges,
+                                _NO_GUESS if guess is None else
+                                np.ascontiguousarray(guess, np.int32))
 
     def values(self, values: np.ndarray, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """(n, bs): the field with node values ``values`` (nnodes, bs) at ``points``
