@@ -22,8 +22,11 @@ inflates less) of:
 * ``other``: the rest of the step (divergence check, bookkeeping).
 
 ``non_fluid`` = everything but ``fluid``, as a fraction of the step (issue 8 goal: at
-most 15 % with 50 moving bodies).  The first ``--warmup`` steps are not timed (first
-assemblies).  Times are the mean over ranks (CPU time on 2 ranks includes MPI's busy
+most 15 % with 50 moving bodies).  On several ranks a barrier ends the fluid step and the
+before-step inside their timers, so that the time a rank waits for the other's fluid
+solve counts as fluid and its wait for the other's colour and u_ib as coupling
+(``--no-sync``: no barriers; the wait then lands in the next collective, mostly the
+forces' reduction).  The first ``--warmup`` steps are not timed (first assemblies).  Times are the mean over ranks (CPU time on 2 ranks includes MPI's busy
 waiting); the load average of the machine (which may be shared) is recorded with each
 row.  Writes ``OUT/coupled.json`` and
 ``OUT/coupled.md`` (OUT = bench/out); runs without output folders (no fields written).
@@ -83,25 +86,33 @@ def load_case(case: str, steps: int):
 CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 
 
-def _timed(record: dict, key: str, fn):
-    """fn, adding its wall and CPU seconds to record[clock][key] on every call."""
+def _timed(record: dict, key: str, fn, barrier=None):
+    """fn, adding its wall and CPU seconds to record[clock][key] on every call; with
+    ``barrier`` (a communicator) the ranks wait for each other before the clock stops,
+    so that the wait for the slowest rank is charged to the part that caused it."""
     def wrapper(*args, **kwargs):
         t0 = {c: clock() for c, clock in CLOCKS.items()}
         try:
             return fn(*args, **kwargs)
         finally:
+            if barrier is not None:
+                barrier.Barrier()
             for c, clock in CLOCKS.items():
                 record[c][key] += clock() - t0[c]
     return wrapper
 
 
-def measure(case: str, steps: int, warmup: int) -> dict:
+def measure(case: str, steps: int, warmup: int, sync: bool = True) -> dict:
     """Run ``case`` for warmup + steps steps on this communicator; the per-step split
     (mean over ranks) of the timed steps, in wall and in CPU seconds (collective).
 
     Instance wrappers time the driver's calls: the solver's step, the bodies' steps
     before and after it, the forcing's update (u_ib) and forces (eq. 7), the record;
-    colour = before-step - u_ib (states, lambda, cell lists), DEM = after-step - forces."""
+    colour = before-step - u_ib (states, lambda, cell lists), DEM = after-step - forces.
+    ``sync``: a barrier at the end of the fluid step and of the before-step (inside their
+    timers), so that a rank's wait for the other's fluid solve is fluid time and its wait
+    for the other's colour and u_ib is coupling time (without it, the wait lands in the
+    first collective after it: the forces' reduction, or the fluid's first solve)."""
     import numpy as np
     from mpi4py import MPI
     from fdfem.simulation import Simulation
@@ -114,8 +125,9 @@ def measure(case: str, steps: int, warmup: int) -> dict:
     calls = ("fluid", "before", "reconstruction", "forces", "after", "record")
     acc = {c: dict.fromkeys(calls, 0.0) for c in CLOCKS}
     b, f = sim.bodies, sim.bodies.forcing
-    sim.solver.step = _timed(acc, "fluid", sim.solver.step)
-    b.before_fluid_step = _timed(acc, "before", b.before_fluid_step)
+    sync_comm = comm if sync and comm.size > 1 else None
+    sim.solver.step = _timed(acc, "fluid", sim.solver.step, sync_comm)
+    b.before_fluid_step = _timed(acc, "before", b.before_fluid_step, sync_comm)
     b.after_fluid_step = _timed(acc, "after", b.after_fluid_step)
     f.update = _timed(acc, "reconstruction", f.update)
     f.hydrodynamic_forces = _timed(acc, "forces", f.hydrodynamic_forces)
@@ -148,7 +160,8 @@ def measure(case: str, steps: int, warmup: int) -> dict:
         local += [d[k] for k in keys]
     mean = np.array(local) / comm.size
     comm.Allreduce(MPI.IN_PLACE, mean, op=MPI.SUM)
-    row = dict(case=case, source=source, ranks=comm.size, bodies=len(sim.bodies.names),
+    row = dict(case=case, source=source, ranks=comm.size, sync=sync_comm is not None,
+               bodies=len(sim.bodies.names),
                cells=comm.allreduce(sim.mesh_data.mesh.topology.index_map(2).size_local),
                dofs=sim.solver.num_dofs, steps=steps, warmup=warmup, setup_s=setup)
     for i, c in enumerate(CLOCKS):
@@ -161,11 +174,14 @@ def measure(case: str, steps: int, warmup: int) -> dict:
 
 
 def profile(case: str, steps: int, warmup: int, out: Path, top: int = 40) -> None:
-    """cProfile (CPU time) of the timed steps of ``case`` on one rank, sorted by own time."""
+    """cProfile (CPU time) of the timed steps of ``case``, sorted by own time; under
+    mpirun one file per rank (``..._rRANKofSIZE.txt``)."""
     import cProfile
     import io
     import pstats
+    from mpi4py import MPI
     from fdfem.simulation import Simulation
+    comm = MPI.COMM_WORLD
     scene, _ = load_case(case, steps + warmup)
     sim = Simulation(scene)
     prof = cProfile.Profile(time.process_time)     # CPU time: less distorted by a loaded machine
@@ -181,10 +197,12 @@ def profile(case: str, steps: int, warmup: int, out: Path, top: int = 40) -> Non
     stats.sort_stats("tottime").print_stats(top)
     stats.sort_stats("cumulative").print_stats(top)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"coupled_profile_{case}.txt"
+    rank = f"_r{comm.rank}of{comm.size}" if comm.size > 1 else ""
+    path = out / f"coupled_profile_{case}{rank}.txt"
     path.write_text(buf.getvalue())
-    print(buf.getvalue()[:6000])
-    print(f"profile written to {path}")
+    if comm.rank == 0:
+        print(buf.getvalue()[:6000])
+        print(f"profile written to {path}")
 
 
 def machine() -> dict:
@@ -200,11 +218,14 @@ def machine() -> dict:
     return dict(host=platform.node(), cpu=cpu, cores=os.cpu_count(), python=platform.python_version())
 
 
-def run_case(case: str, ranks: int, steps: int, warmup: int, tmp: Path) -> dict:
+def run_case(case: str, ranks: int, steps: int, warmup: int, tmp: Path,
+             sync: bool = True) -> dict:
     """One case on ``ranks`` ranks in a child process (under mpirun for more than one)."""
     out = tmp / f"{case}-{ranks}.json"
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", case,
            "--steps", str(steps), "--warmup", str(warmup), "--result", str(out)]
+    if not sync:
+        cmd.append("--no-sync")
     if ranks > 1:
         cmd = ["mpirun", "-n", str(ranks), *cmd]
     env = {**os.environ, "OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
@@ -229,7 +250,9 @@ def table(rows: list[dict], info: dict, clock: str = "wall") -> str:
             " | other | non-fluid | load |")
     lines = [f"Coupled step split ({clock} time per rank), {info['date']}, {info['machine']['cpu']} "
              f"({info['machine']['cores']} cores), {info['steps']} timed steps after "
-             f"{info['warmup']}; ms per step (% of the step); load = 1-min load average", "", head,
+             f"{info['warmup']}; ms per step (% of the step); load = 1-min load average; "
+             f"{'a barrier ends the fluid step and the before-step' if info.get('sync') else 'no barriers'}",
+             "", head,
              "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         if "error" in r:
@@ -252,14 +275,17 @@ def main() -> int:
     ap.add_argument("--warmup", type=int, default=3, help="untimed first steps")
     ap.add_argument("--out", default=str(HERE / "out"))
     ap.add_argument("--tag", default="", help="suffix of the output files (coupled_TAG.*)")
-    ap.add_argument("--profile", metavar="CASE", help="cProfile CASE on one rank instead")
+    ap.add_argument("--no-sync", action="store_true",
+                    help="no barrier after the fluid step and the before-step (a rank's wait "
+                         "for another then lands in the next collective's part)")
+    ap.add_argument("--profile", metavar="CASE", help="cProfile CASE instead (under mpirun: a file per rank)")
     ap.add_argument("--worker", metavar="CASE", help=argparse.SUPPRESS)
     ap.add_argument("--result", help=argparse.SUPPRESS)
     args = ap.parse_args()
     steps = args.steps or (8 if args.quick else 40)
     out = Path(args.out)
     if args.worker:
-        row = measure(args.worker, steps, args.warmup)
+        row = measure(args.worker, steps, args.warmup, sync=not args.no_sync)
         from mpi4py import MPI
         if MPI.COMM_WORLD.rank == 0:
             Path(args.result).write_text(json.dumps(row))
@@ -272,10 +298,11 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for case in args.cases:
             for ranks in args.ranks:
-                row = run_case(case, ranks, steps, args.warmup, Path(tmp))
+                row = run_case(case, ranks, steps, args.warmup, Path(tmp), sync=not args.no_sync)
                 print(json.dumps(row), flush=True)
                 rows.append(row)
     info = dict(date=time.strftime("%Y-%m-%d %H:%M"), machine=machine(), steps=steps,
+                sync=not args.no_sync,
                 warmup=args.warmup, quick=args.quick)
     out.mkdir(parents=True, exist_ok=True)
     stem = "coupled" + (f"_{args.tag}" if args.tag else "")
