@@ -74,15 +74,15 @@ class CoupledSolver(MixedUnknowns, UnsteadySolver):
         stokes = (self.nu * ufl.inner(ufl.grad(u), ufl.grad(v))
                   - p * ufl.div(v) - q * ufl.div(u)) * ufl.dx
         convection, f_rhs = self._changing_terms(u, v)
+        self.iterations = 0
+        if self.package == "krylov":
+            self._compile_krylov(stokes, mass, f_rhs)
+            return
         L = -ufl.inner((a1 * self.u_n + a2 * self.u_nn) / dt, v) * ufl.dx
         if f_rhs is not None:
             L += f_rhs
         self._L = fem.form(L)
         self._b = compat.create_vector(self._L)
-        self.iterations = 0
-        if self.package == "krylov":
-            self._compile_krylov(stokes, mass, f_rhs)
-            return
         self._a = fem.form((a0 / dt) * mass + convection + stokes)   # the lifting's form
         self._a_step = fem.form(convection)
         self._A = compat.create_matrix(self._a)
@@ -119,6 +119,7 @@ class CoupledSolver(MixedUnknowns, UnsteadySolver):
         owned = self.spaces.v_dofs < n_w                  # V dofs whose W dof is owned
         self._history_map = (np.flatnonzero(owned), self.spaces.v_dofs[owned])
         self._history = compat.petsc_vec(fem.Function(self.W)).duplicate()
+        self._b = self._history.duplicate()     # W's layout (no right-hand-side form needed)
         dim = self.mesh.geometry.dim
         Vs = compat.scalar_space(self.mesh, self.degree)
         us, vs = ufl.TrialFunction(Vs), ufl.TestFunction(Vs)
