@@ -106,7 +106,10 @@ def launch(cmd: Sequence[str], ranks: int, cwd: str | None = None) -> tuple[str,
 def run_fdfem(count: int, t_end: float, substeps: int, ranks: int) -> dict[str, Any]:
     text, usage, wall = launch([sys.executable, __file__, "--one", str(count), "--t-end",
                                 str(t_end), "--substeps", str(substeps)], ranks)
-    q = json.loads([ln for ln in text.splitlines() if ln.startswith("{")][-1])
+    rows = [ln for ln in text.splitlines() if ln.startswith("{")]
+    if not rows:     # exit 0 but no result (e.g. mpirun lost a rank)
+        raise RuntimeError(f"fdfem N={count} on {ranks} rank(s) wrote no result:\n{text[-3000:]}")
+    q = json.loads(rows[-1])
     return {"loop_s": q["wall_time_s"], "cpu_s": q["cpu_s"],
             "process_cpu_s": usage.ru_utime + usage.ru_stime, "process_wall_s": wall,
             "memory_mb": q["peak_memory_mb"], "kinetic_energy": q["kinetic_energy"],
