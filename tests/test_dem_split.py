@@ -68,3 +68,10 @@ def test_split_state_is_the_serial_one():
     np.testing.assert_array_equal(fresh.bodies.position, split.bodies.position)
     np.testing.assert_array_equal(fresh.bodies.velocity, split.bodies.velocity)
     assert fresh.num_contacts == split.num_contacts
+
+
+def test_the_scene_default_threshold_is_the_dem_one():
+    """``dem.split_min_bodies`` defaults to fdfem.dem.system.SPLIT_MIN_BODIES."""
+    from fdfem.dem.system import SPLIT_MIN_BODIES
+    from fdfem.scene.schema import DemConfig
+    assert DemConfig().split_min_bodies == SPLIT_MIN_BODIES

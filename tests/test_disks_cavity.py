@@ -151,13 +151,16 @@ def _initial(sim) -> np.ndarray:
     return build_bodies(sim.scene, 2).position
 
 
-def _trajectory(comm, scene=None, side: float = SIDE,
-                damped: list[bool] | None = None) -> tuple[np.ndarray, list[bool]]:
+def _trajectory(comm, scene=None, side: float = SIDE, damped: list[bool] | None = None,
+                split: list[bool] | None = None) -> tuple[np.ndarray, list[bool]]:
     """Positions, velocities, angular velocities of the small scene (or ``scene``) after
     every step on ``comm``, and per step whether every rank of ``comm`` held bitwise the
-    same state (and, into ``damped``, whether a squeeze dashpot acted in the step)."""
+    same state (and, into ``damped``, whether a squeeze dashpot acted in the step; into
+    ``split``, whether the DEM sub-cycle is split across the ranks)."""
     from fdfem.simulation import Simulation
     sim = Simulation(scene or _small_scene(["time.t_end=0.05", "numerics.rtol=1e-10"]), comm)
+    if split is not None:
+        split.append(sim.bodies.dem.comm is not None)
     states, same = [], []
 
     def check(s):
@@ -182,9 +185,21 @@ def test_ranks_hold_the_same_bodies_and_match_serial():
     _same_on_ranks_and_serially()
 
 
+def test_the_dem_split_across_ranks_in_a_fluid_scene():
+    """With ``dem.split_min_bodies = 0`` the DEM sub-cycle of the small scene is split
+    across the ranks under mpirun (each rank advances its own disks, with ghosts): every
+    rank still holds bitwise the same body state after every step, equal to the serial
+    run to solver tolerance."""
+    split: list[bool] = []
+    _same_on_ranks_and_serially(_small_scene(["time.t_end=0.05", "numerics.rtol=1e-10",
+                                              "dem.split_min_bodies=0"]), split=split)
+    assert split == [MPI.COMM_WORLD.size > 1]
+
+
 def _same_on_ranks_and_serially(scene=None, side: float = SIDE,
-                                damped: list[bool] | None = None) -> None:
-    world, same = _trajectory(MPI.COMM_WORLD, scene, side, damped)
+                                damped: list[bool] | None = None,
+                                split: list[bool] | None = None) -> None:
+    world, same = _trajectory(MPI.COMM_WORLD, scene, side, damped, split)
     assert all(same), f"ranks differ first at step {same.index(False) + 1}"
     single, _ = _trajectory(MPI.COMM_SELF, scene, side)
     # each quantity against its largest value over all bodies and steps (a body that

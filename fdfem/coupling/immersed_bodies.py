@@ -80,8 +80,11 @@ class ImmersedBodies:
         if self.moving:
             self.contact_walls = self._contact_walls(scene, mesh_data, collision_zone(scene))
             walls = [p for w in self.contact_walls for p in getattr(w, "planes", [w])]
+            # split across the ranks from dem.split_min_bodies bodies per rank; either way
+            # every rank ends each advance with every body's state
             self.dem = DemSystem(self.rigid, ContactModel.from_config(scene.contact), walls,
-                                 scene.gravity)
+                                 scene.gravity, comm=mesh_data.mesh.comm,
+                                 split_min_bodies=scene.dem.split_min_bodies)
         self.peak_speed = np.zeros(len(self.names))   # max |v| over the recorded steps
         self.hydro_force = np.zeros((len(self.names), 3))
         self.hydro_torque = np.zeros((len(self.names), 3))

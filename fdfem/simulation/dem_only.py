@@ -37,7 +37,8 @@ __all__ = ["DemSimulation"]
 def dem_system_of_scene(scene: Scene, comm: Any = None, **split: int) -> DemSystem:
     """The bodies of a DEM-only scene, inside the walls of ``dem.box`` (checked), as a
     DemSystem with the scene's contact law, gravity and DEM step (the sub-cycle split
-    across the ranks of ``comm``, if given; ``split``: ``split_min_bodies``)."""
+    across the ranks of ``comm``, if given, from ``dem.split_min_bodies`` bodies per rank;
+    ``split``: ``split_min_bodies`` instead)."""
     dim = scene_dimension(scene)
     bodies = build_bodies(scene, dim)
     walls = []
@@ -48,6 +49,7 @@ def dem_system_of_scene(scene: Scene, comm: Any = None, **split: int) -> DemSyst
         walls = box_walls(lower, upper, dim)
         _check_inside(bodies, lower, upper, dim)
     model = ContactModel.from_config(scene.contact)
+    split.setdefault("split_min_bodies", scene.dem.split_min_bodies)
     return DemSystem(bodies, model, walls, scene.gravity, dt=scene.dem.dt, t_end=scene.time.t_end,
                      comm=comm, **split)
 
