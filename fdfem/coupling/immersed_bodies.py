@@ -233,7 +233,7 @@ class ImmersedBodies:
         """Pose and velocity of every body as the forcing sees it (``BodyState``); the
         same list again while the rigid state has not changed (a coupled step asks
         for it before and after the fluid step)."""
-        from fdfem.ib.reconstruction import BodyState
+        from fdfem.ib.reconstruction import BodyState, BodyStates
         from fdfem.shapes.pose import Pose
         r = self.rigid
         key = b"".join(np.ascontiguousarray(a).tobytes()
@@ -244,9 +244,11 @@ class ImmersedBodies:
         # one copy of each array, each body's rows of it (not a copy per body and array)
         position, velocity = r.position[:, :d].copy(), r.velocity[:, :d].copy()
         rotation = np.ascontiguousarray(r.shape_rotation()[:, :d, :d])
-        omega = r.omega[:, 2].tolist() if d == 2 else r.omega.copy()
-        out = [BodyState(shape, Pose(position[b], rotation[b]), velocity[b], omega[b])
-               for b, shape in enumerate(self.shapes)]
+        omega = r.omega[:, 2].copy() if d == 2 else r.omega.copy()
+        scalar_omega = omega.tolist() if d == 2 else omega
+        out = BodyStates([BodyState(shape, Pose(position[b], rotation[b]), velocity[b],
+                                    scalar_omega[b]) for b, shape in enumerate(self.shapes)],
+                         position, rotation, velocity, omega)
         self._states = (key, out)
         return out
 
@@ -260,7 +262,7 @@ class ImmersedBodies:
         t0 = time.perf_counter()
         states = self.states()
         if (self.moving and not self.fixed_colour) or not self._placed:
-            self.cells = self.colour.update([(s.shape, s.pose) for s in states])
+            self.cells = self.colour.update(states)
             self.all_cells = self.colour.all_cells
             self._placed = True
         t1 = time.perf_counter()

@@ -136,9 +136,14 @@ class BodySet:
             self.frame[self.groups.round] = np.eye(self.dim)
 
     @classmethod
-    def from_poses(cls, pairs: Sequence[tuple[Shape, Any]], groups: ShapeGroups) -> "BodySet":
-        """From (shape, pose) pairs (``fdfem.shapes.pose.Pose``)."""
+    def from_poses(cls, pairs: Sequence[tuple[Shape, Any]], groups: ShapeGroups,
+                   states: Any = None) -> "BodySet":
+        """From (shape, pose) pairs (``fdfem.shapes.pose.Pose``); the poses' arrays taken
+        from ``states`` if that is the :class:`fdfem.ib.reconstruction.BodyStates` they
+        came from."""
         shapes = [s for s, _ in pairs]
+        if states is not None and hasattr(states, "rotation") and len(states) == len(pairs):
+            return cls(shapes, states.position, states.rotation, groups)
         if not pairs:
             return cls(shapes, np.zeros((0, 0)), np.zeros((0, 0, 0)), groups)
         pos = np.array([np.asarray(p.position, float) for _, p in pairs])

@@ -232,7 +232,7 @@ class ColourField:
         the domain; warns once per body
         thinner than two cells."""
         pairs = [(b[0], b[1]) if isinstance(b, tuple) else (b.shape, b.pose) for b in bodies]
-        bodyset = BodySet.from_poses(pairs, self._groups)
+        bodyset = BodySet.from_poses(pairs, self._groups, bodies)
         lo, hi = bodyset.world_aabbs() if pairs else (np.zeros((0, self.dim)),) * 2
         self._check_inside(pairs, lo, hi)
         result, flat = self._body_cells(bodyset, lo, hi)

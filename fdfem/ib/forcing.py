@@ -58,7 +58,8 @@ from fdfem.ib.force_moments import ForceMoments
 from fdfem.ib.forced_nodes import body_nodes, set_rows_in_order
 from fdfem.ib.point_location import CellLocator, LagrangeProbe
 from fdfem.ib.proximity import points_within
-from fdfem.ib.reconstruction import BodyState, angular_part, interface_velocity, rigid_velocity_at
+from fdfem.ib.reconstruction import (BodyState, BodyStates, angular_part, interface_velocity,
+                                     rigid_velocity_at)
 
 if typing.TYPE_CHECKING:  # pragma: no cover
     from fdfem.ib.colour import BodyCells, ColourField
@@ -514,11 +515,13 @@ class ImmersedForcing:
 
     def _body_set(self, bodies: typing.Sequence[BodyState]) -> BodySet:
         """The bodies' poses as arrays, their shapes grouped by geometry."""
-        return BodySet.from_poses([(b.shape, b.pose) for b in bodies], self._groups)
+        return BodySet.from_poses([(b.shape, b.pose) for b in bodies], self._groups, bodies)
 
     def _rigid_motion(self, bodies: typing.Sequence[BodyState]) -> tuple[np.ndarray, np.ndarray]:
         """Velocities (N, gdim) and angular velocities ((N,) in 2D, (N, 3) in 3D)."""
         g = self.gdim
+        if isinstance(bodies, BodyStates):
+            return bodies.velocity[:, :g], bodies.omega
         try:      # the common case in one array each: equal lengths, scalar omega in 2D
             velocity = np.array([b.velocity for b in bodies], float).reshape(len(bodies), -1)[:, :g]
             omega = np.array([b.angular_velocity for b in bodies], float)
@@ -580,7 +583,8 @@ class ImmersedForcing:
         T = rho * total[:, g:g + nrot] + dmom[:, g:]
         if bodies is not None:                 # about each body's centre
             centres = np.zeros((len(bodies), 3))
-            centres[:, :g] = np.array([b.centre[:g] for b in bodies]).reshape(len(bodies), g)
+            centres[:, :g] = (bodies.position[:, :g] if isinstance(bodies, BodyStates) else
+                              np.array([b.centre[:g] for b in bodies]).reshape(len(bodies), g))
             T = self.about_centres(centres, F, T)
         return list(zip(F, T))
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["BodyState", "angular_part", "rigid_velocity", "rigid_velocity_at", "interface_velocity"]
+__all__ = ["BodyState", "BodyStates", "angular_part", "rigid_velocity", "rigid_velocity_at", "interface_velocity"]
 
 
 @dataclass
@@ -29,6 +29,19 @@ class BodyState:
     @property
     def centre(self) -> np.ndarray:
         return np.asarray(self.pose.position, dtype=float)
+
+
+class BodyStates(list):
+    """The BodyState of N bodies, with their poses and velocities also as the arrays
+    they were made from: position (N, dim), rotation (N, dim, dim), velocity (N, dim),
+    omega ((N,) in 2D, (N, 3) in 3D).  The batched colour and forcing read these instead
+    of restacking N small arrays (twice a step: 0.2 ms with 50 disks)."""
+
+    def __init__(self, states: typing.Iterable[BodyState], position: np.ndarray,
+                 rotation: np.ndarray, velocity: np.ndarray, omega: np.ndarray) -> None:
+        super().__init__(states)
+        self.position, self.rotation = position, rotation
+        self.velocity, self.omega = velocity, omega
 
 
 def angular_part(angular_velocity: typing.Any, dim: int) -> np.ndarray | float:
