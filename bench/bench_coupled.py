@@ -130,7 +130,7 @@ def measure(case: str, steps: int, warmup: int, sync: bool = True) -> dict:
     b.before_fluid_step = _timed(acc, "before", b.before_fluid_step, sync_comm)
     b.after_fluid_step = _timed(acc, "after", b.after_fluid_step)
     f.update = _timed(acc, "reconstruction", f.update)
-    f.hydrodynamic_forces = _timed(acc, "forces", f.hydrodynamic_forces)
+    f.hydrodynamic_force_arrays = _timed(acc, "forces", f.hydrodynamic_force_arrays)
     sim._record = _timed(acc, "record", sim._record)
     marks: list[dict] = []
 

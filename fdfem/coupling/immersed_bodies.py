@@ -288,15 +288,15 @@ class ImmersedBodies:
         t0 = time.perf_counter()
         # eq. (7): for free and axis bodies the penalty part only (the internal fluid's
         # inertia rho_f V a is lagged below); fixed and prescribed ones get d/dt rho_f int lambda u
-        forces = self.forcing.hydrodynamic_forces(u, self.states(), internal_inertia=~self.responsive)
+        force, torque = self.forcing.hydrodynamic_force_arrays(
+            u, self.states(), internal_inertia=~self.responsive)
         self.timings["forces"] += time.perf_counter() - t0
-        if forces:
-            self.hydro_force[:, :self.dim] = np.array([np.asarray(f)[:self.dim] for f, _ in forces])
-            t = np.array([np.atleast_1d(np.asarray(t, float)) for _, t in forces])
+        if len(force):
+            self.hydro_force[:, :self.dim] = force[:, :self.dim]
             if self.dim == 2:
-                self.hydro_torque[:, 2] = t[:, -1]
+                self.hydro_torque[:, 2] = torque[:, -1]
             else:
-                self.hydro_torque[:] = t[:, :3]
+                self.hydro_torque[:] = torque[:, :3]
         if self.pressure_force is not None and dt > 0:
             self._add_pressure_increment()
         if self.dem is None or dt <= 0 or self.kinematic:

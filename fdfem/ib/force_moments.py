@@ -4,7 +4,7 @@ The hydrodynamic force of eq. (7) needs, on each forcing cell K of each body,
 
     int_K s,  int_K x x s,  int_K u,  int_K x x u,    s = gamma/dt chi (beta u - beta u_t)
 
-(``ImmersedForcing.hydrodynamic_forces``; -s is the force density, the u moments give the
+(``ImmersedForcing.hydrodynamic_force_arrays``; -s is the force density, the u moments give the
 fluid's momentum inside the body), and the pressure-force change of the projection
 scheme int_K chi beta grad(p) and its moment (``fdfem.ib.pressure_increment``).
 Assembled as DG0-tested forms they visit every cell of the mesh: 3.0 and 1.6 ms per step

@@ -546,7 +546,15 @@ class ImmersedForcing:
 
     def hydrodynamic_forces(self, u_fluid: fem.Function, bodies: typing.Sequence[BodyState] | None = None,
                             internal_inertia: bool | np.ndarray = True) -> list[tuple[np.ndarray, np.ndarray]]:
-        """(F, T) on each body of the last update: eq. (7) plus internal-fluid inertia.
+        """(F, T) of each body: :meth:`hydrodynamic_force_arrays` body by body."""
+        return list(zip(*self.hydrodynamic_force_arrays(u_fluid, bodies, internal_inertia)))
+
+    def hydrodynamic_force_arrays(self, u_fluid: fem.Function,
+                                  bodies: typing.Sequence[BodyState] | None = None,
+                                  internal_inertia: bool | np.ndarray = True
+                                  ) -> tuple[np.ndarray, np.ndarray]:
+        """F (N, gdim) and T ((N, 1) in 2D, (N, 3) in 3D) on the bodies of the last
+        update: eq. (7) plus internal-fluid inertia.
 
         F = rho_f sum_K gamma/dt (u - u_ib)|_K  (= -rho_f sum s |K|) + d/dt rho_f int lambda u,
         T likewise with (x - c) x, about the centre c of each body (``bodies``; the origin
@@ -586,7 +594,7 @@ class ImmersedForcing:
             centres[:, :g] = (bodies.position[:, :g] if isinstance(bodies, BodyStates) else
                               np.array([b.centre[:g] for b in bodies]).reshape(len(bodies), g))
             T = self.about_centres(centres, F, T)
-        return list(zip(F, T))
+        return F, T
 
     @property
     def force_cells(self) -> np.ndarray:
