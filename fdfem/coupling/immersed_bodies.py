@@ -77,8 +77,11 @@ class ImmersedBodies:
         self.mass_factor = self._virtual_mass()
         self.dem = None
         self.contact_walls: list = []     # what the DEM's walls come from (at_time: moving lids)
+        # the DEM's collision zone (checked once): the contact walls, the forcing's gap
+        # release and the squeeze dashpot's walls all use it
+        self.collision_zone = collision_zone(scene) if self.moving else 0.0
         if self.moving:
-            self.contact_walls = self._contact_walls(scene, mesh_data, collision_zone(scene))
+            self.contact_walls = self._contact_walls(scene, mesh_data, self.collision_zone)
             walls = [p for w in self.contact_walls for p in getattr(w, "planes", [w])]
             # split across the ranks from dem.split_min_bodies bodies per rank; either way
             # every rank ends each advance with every body's state
@@ -198,7 +201,6 @@ class ImmersedBodies:
         """The HFDIB forcing on the fluid solver's velocity space and step (passed to
         ``make_fluid_solver`` as a factory, so that u_ib and u share one numbering).
         The steady scheme has no dt: the penalty rate uses the flow time L/U."""
-        from fdfem.dem.population import collision_zone
         from fdfem.ib.forcing import ImmersedForcing
         steady = self.scene.time.scheme == "steady"
         time_scale = self.scene.flow.length / self.scene.flow.velocity if steady else None
@@ -207,7 +209,7 @@ class ImmersedBodies:
                                        None if steady else solver.dt, self.density,
                                        time_scale=time_scale, constrained_nodes=bc.constrained_nodes,
                                        slip_nodes=bc.slip_nodes,
-                                       release_zone=collision_zone(self.scene) if self.moving else 0.0)
+                                       release_zone=self.collision_zone)
         if (self.scene.time.scheme == "projection" and self.scene.immersed.pressure_increment
                 and self.responsive.any()):
             from fdfem.ib.pressure_increment import PressureForceChange
@@ -324,7 +326,8 @@ class ImmersedBodies:
         v0, w0 = r.velocity.copy(), r.omega.copy()
         self.dem.advance(dt, force, torque, damping=self._squeeze_rates())
         damping = self.dem.damping_impulse / dt       # the dashpot's mean force over the step
-        self.accel, self.angular_accel = self._lagged_acceleration(v0, w0, force + damping, torque, g, dt)
+        self.accel, self.angular_accel = self._lagged_acceleration(v0, w0, force + damping,
+                                                                   torque, g, dt)
         # report the whole hydrodynamic force: penalty part + rho_f V a of the internal fluid
         # (+ the squeeze dashpot's mean force, the lagged drag it stands for)
         self.hydro_force += (internal * m_true)[:, None] * self.accel + damping
@@ -335,13 +338,12 @@ class ImmersedBodies:
         if not self.scene.immersed.squeeze_damping or self.dim != 2:
             return None
         from fdfem.coupling.squeeze import squeeze_rates
-        from fdfem.dem.population import collision_zone
         from fdfem.dem.rigid import FREE
         r = self.rigid
         mu = self.density * self.scene.fluid.viscosity
         return squeeze_rates(r.position, self.radius, (r.motion == FREE) & r.round,
                              self.forcing.body_cell_size, mu, self.dem.walls,
-                             0.5 * collision_zone(self.scene))
+                             0.5 * self.collision_zone)
 
     def _add_pressure_increment(self) -> None:
         """Free and pinned bodies also get the change of their pressure force over this

@@ -125,7 +125,8 @@ class CoupledSolver(MixedUnknowns, UnsteadySolver):
         us, vs = ufl.TrialFunction(Vs), ufl.TestFunction(Vs)
         forms = []
         for i in range(1 if self.forcing is None else dim):
-            convection, _ = self._changing_terms(component_field(us, i, dim), component_field(vs, i, dim))
+            convection, _ = self._changing_terms(component_field(us, i, dim),
+                                                 component_field(vs, i, dim))
             forms.append(fem.form(convection))
         a0 = self.bdf[0]
         alpha = lambda: float(a0.value) / float(self.dt.value)  # noqa: E731

@@ -18,6 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from fdfem.ib.reconstruction import BodyStates
 from fdfem.shapes.analytic import Disk, Sphere
 from fdfem.shapes.base import Shape
 
@@ -142,7 +143,7 @@ class BodySet:
         from ``states`` if that is the :class:`fdfem.ib.reconstruction.BodyStates` they
         came from."""
         shapes = [s for s, _ in pairs]
-        if states is not None and hasattr(states, "rotation") and len(states) == len(pairs):
+        if isinstance(states, BodyStates):
             return cls(shapes, states.position, states.rotation, groups)
         if not pairs:
             return cls(shapes, np.zeros((0, 0)), np.zeros((0, 0, 0)), groups)
