@@ -20,8 +20,11 @@ from fdfem.simulation import Simulation
 from reference_mesh import tolerance
 
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
+# the vector implementation's quadrature: UFL's degree with the curved geometry's added
+# (the default since is the straight cell's: tests/test_quadrature.py)
 DFG_COARSE = ["time.scheme='projection'", "mesh.h=0.04", "mesh.params.h_cylinder=0.006",
-              "time.dt=0.005", "time.t_end=0.3", "analysis.start=0.0"]
+              "time.dt=0.005", "time.t_end=0.3", "analysis.start=0.0",
+              "numerics.quadrature='geometry'"]
 # the vector implementation had no pressure-force change for free bodies (issue 8): off here
 DISK_COARSE = ["time.scheme='projection'", "mesh.h=0.0625", "time.dt=0.005", "time.t_end=0.15",
                "immersed.pressure_increment=false"]

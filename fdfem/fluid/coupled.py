@@ -14,6 +14,7 @@ from fdfem.fluid.base import ForcingFactory, MixedUnknowns, UnsteadySolver
 from fdfem.fluid.component_matrix import ComponentStepMatrix
 from fdfem.fluid.linear_solvers import (SaddlePointSolver, assemble_rhs, check_converged,
                                         lu_solver)
+from fdfem.fluid.quadrature import per_step_form
 from fdfem.fluid.spaces import component_field
 from fdfem.log import get_logger
 
@@ -106,7 +107,8 @@ class CoupledSolver(MixedUnknowns, UnsteadySolver):
         f_lhs, f_rhs = self._forcing_terms(u, v)          # the forcing s of eq. (2)
         if f_lhs is not None:
             a += f_lhs
-        return a, f_rhs
+        quadrature = self.scene.numerics.quadrature
+        return per_step_form(a, quadrature), per_step_form(f_rhs, quadrature)
 
     def _compile_krylov(self, stokes: ufl.Form, mass: ufl.Form, f_rhs: ufl.Form | None) -> None:
         """The Krylov path's matrix (:class:`ComponentStepMatrix`: the per-step part

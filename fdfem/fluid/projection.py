@@ -15,6 +15,7 @@ from fdfem import compat
 from fdfem.fluid.base import ForcingFactory, UnsteadySolver
 from fdfem.fluid.boundaries import BoundarySet
 from fdfem.fluid.linear_solvers import assemble_rhs, krylov_solver, lu_solver
+from fdfem.fluid.quadrature import per_step_form
 from fdfem.fluid.spaces import component_field
 from fdfem.log import get_logger
 
@@ -158,7 +159,8 @@ class ProjectionSolver(UnsteadySolver):
             a_s, L_s = self._supg_terms(u, v)
             a += a_s
             L = L_s if L is None else L + L_s
-        return a, L
+        quadrature = self.scene.numerics.quadrature
+        return per_step_form(a, quadrature), per_step_form(L, quadrature)
 
     def _advecting(self) -> ufl.core.expr.Expr:
         """u* - V: the velocity relative to the mesh, which moves with V (the frame's)."""

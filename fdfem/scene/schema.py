@@ -121,6 +121,10 @@ class NumericsConfig:
     supg: bool = param(False, "streamline stabilisation of the convection (projection)")
     projection: Literal["standard", "rotational"] = param(
         "standard", "projection: pressure update p = p^n + phi, or rotational (- nu div u~)")
+    quadrature: Literal["polynomial", "geometry"] = param(
+        "polynomial", "unsteady schemes: the forms assembled every step at their integrand's "
+        "degree on a straight cell, or with the curved (order-2) geometry's degree added "
+        "(2x the points; fdfem.fluid.quadrature)")
 
 
 @dataclass
