@@ -5,8 +5,9 @@
 
 Schemes: ``coupled`` (monolithic BDF2, LU), ``krylov`` (the same scheme with
 ``numerics.linear_solver = "krylov"``: GMRES + fieldsplit Schur; its GMRES iterations per
-step and preconditioner set-ups are in the ``its_per_step`` / ``pc_setups`` columns) and
-``projection`` (its momentum + pressure + correction iterations per step).
+step and preconditioner set-ups are in the ``its_per_step`` / ``pc_setups`` columns),
+``projection`` (its momentum + pressure + correction iterations per step) and ``rotational``
+(the projection with the rotational pressure update, ``numerics.projection = "rotational"``).
 
 Every case runs ``demos/dfg-2d-2.toml`` (kick-started, analysis over the last periods)
 with the mesh level and time step overridden, in its own process (``mpirun -n R`` for
@@ -41,9 +42,10 @@ LEVELS = [(0.04, 0.006), (0.03, 0.0045), (0.02, 0.003), (0.014, 0.002)]
 FIELDS = ["scheme", "level", "h", "h_cylinder", "dt", "ranks", "dofs", "steps", "Cd_max", "St",
           "Cl_max", "Cd_max_err", "St_err", "Cl_max_err", "wall_per_sim_s", "step_s",
           "assembly_s", "solve_s", "cpu_rank0_s", "load", "its_per_step", "pc_setups"]
-# --scheme names: the scene's time.scheme and linear solver
-SCHEMES = {"coupled": ("coupled", "mumps"), "krylov": ("coupled", "krylov"),
-           "projection": ("projection", "mumps")}
+# --scheme names: the scene's time.scheme, linear solver and projection variant
+SCHEMES = {"coupled": ("coupled", "mumps", "standard"), "krylov": ("coupled", "krylov", "standard"),
+           "projection": ("projection", "mumps", "standard"),
+           "rotational": ("projection", "mumps", "rotational")}
 
 
 def worker(args: argparse.Namespace) -> None:
@@ -57,9 +59,10 @@ def worker(args: argparse.Namespace) -> None:
     from fdfem.scene.schema import load_scene
 
     h, hc = LEVELS[args.level]
-    time_scheme, linear_solver = SCHEMES[args.scheme]
+    time_scheme, linear_solver, projection = SCHEMES[args.scheme]
     scene = load_scene(SCENE, [f"time.scheme='{time_scheme}'", f"time.dt={args.dt}",
                                f"numerics.linear_solver='{linear_solver}'",
+                               f"numerics.projection='{projection}'",
                                f"mesh.h={h}", f"mesh.params.h_cylinder={hc}"])
     md = build_mesh(scene.mesh)
     solver = make_fluid_solver(md.mesh, md.facet_tags, md.groups, scene)
