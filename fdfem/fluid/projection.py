@@ -30,12 +30,34 @@ MOMENTUM, PRESSURE, CORRECTION, PRESSURE_UPDATE = (
     "fluid_momentum_", "fluid_pressure_", "fluid_correction_", "fluid_pressure_update_")
 
 
+# Steps over which step 1's ILU is kept while its matrix changes (only the convection by
+# u* does); sooner if the iterations grow (_ComponentSystem.keep_preconditioner).
+PRECONDITIONER_AGE = 10
+
+
 class _ComponentSystem:
     """One scalar system of steps 1 or 3: its form, matrix and KSP (shared by the
-    velocity components whose operator and Dirichlet dofs are the same)."""
+    velocity components whose operator and Dirichlet dofs are the same).  ``age``: the
+    steps its preconditioner has been kept over while the matrix changed; ``fresh``: the
+    iterations of the solves just after it was last computed; ``last``: those of the
+    step before."""
 
     def __init__(self, form: fem.Form, A: PETSc.Mat, ksp: PETSc.KSP) -> None:
         self.form, self.A, self.ksp = form, A, ksp
+        self.age, self.fresh, self.last = 0, 0, 0
+        self.coefficients: tuple[float, ...] = ()
+
+    def keep_preconditioner(self, max_age: int, coefficients: tuple[float, ...]) -> bool:
+        """Keep the preconditioner of the steps before for this step's matrix (True) unless
+        it is ``max_age`` steps old, the last step needed more than one iteration over the
+        iterations of its first one, or the matrix's ``coefficients`` (a0/dt: BDF1 to
+        BDF2 after the first step) changed; a refresh is counted here."""
+        keep = (0 < self.age < max_age and self.last <= self.fresh + 1
+                and coefficients == self.coefficients)
+        self.age = self.age + 1 if keep else 1
+        self.coefficients = coefficients
+        self.ksp.getPC().setReusePreconditioner(keep)
+        return keep
 
 
 class ProjectionSolver(UnsteadySolver):
@@ -68,6 +90,7 @@ class ProjectionSolver(UnsteadySolver):
     phi: fem.Function                      # pressure increment of step 2
     pressure_bcs: list                     # phi = 0 on outflows
     rotational: bool
+    preconditioner_age: int                # steps a momentum preconditioner is kept (1: never)
     iterations: dict[str, int]             # Krylov iterations so far, by sub-solve (all components)
     Vs: fem.FunctionSpace                  # the scalar space of one velocity component
 
@@ -90,6 +113,7 @@ class ProjectionSolver(UnsteadySolver):
             dofs = fem.locate_dofs_topological(self.Q, fdim, self.boundaries.outflow_facets)
             self.pressure_bcs = [fem.dirichletbc(PETSc.ScalarType(0.0), dofs, self.Q)]
         self.rotational = scene.numerics.projection == "rotational"
+        self.preconditioner_age = PRECONDITIONER_AGE
         # [frame]: the mesh translates with velocity V (fdfem.coupling.frame sets it before
         # each step); the convecting velocity is then u* - V.  None (nothing compiled in)
         # without a frame
@@ -198,6 +222,7 @@ class ProjectionSolver(UnsteadySolver):
         self._div = [self._fixed_matrix(phi * vs.dx(i) * ufl.dx) for i in range(dim)]
         self._grad = [self._fixed_matrix(phi.dx(i) * vs * ufl.dx) for i in range(dim)]
         self._ut = [fem.Function(self.Vs) for _ in range(dim)]      # the components of u~
+        self._guess = fem.Function(self.V)          # step 1's initial guess: u* (extrapolated)
         self._work = compat.ghosted_vector(self.Vs)
         self._work2 = self._work.duplicate()
         # 1. tentative velocity, component by component
@@ -306,10 +331,19 @@ class ProjectionSolver(UnsteadySolver):
         rhs = -(a1 * self.u_n + a2 * self.u_nn) / dt - ufl.grad(self.p)
         return ufl.inner(lhs, test) * ufl.dx, ufl.inner(rhs, test) * ufl.dx
 
-    def _solve(self, ksp: PETSc.KSP, b: PETSc.Vec, x: fem.Function, what: str) -> None:
+    def _solve(self, ksp: PETSc.KSP, b: PETSc.Vec, x: fem.Function, what: str,
+               system: _ComponentSystem | None = None) -> None:
         vec = compat.petsc_vec(x)
         x0 = vec.copy() if what == "momentum" else None
         ksp.solve(b, vec)
+        if ksp.getConvergedReason() < 0 and system is not None and system.age > 1:
+            # a kept preconditioner first gets refreshed (the matrix's state bumped, so
+            # that PETSc sets it up again): only then the fallbacks below
+            ksp.getPC().setReusePreconditioner(False)
+            system.A.assemble()
+            system.age = 1
+            x0.copy(vec)
+            ksp.solve(b, vec)
         if ksp.getConvergedReason() < 0 and what == "momentum" and ksp.getType() not in ("preonly", "gmres"):
             # BiCGStab's residual is not monotone: with the forcing's gamma/dt in the matrix
             # it can break down or exceed the divergence tolerance (seen in the dense
@@ -357,6 +391,13 @@ class ProjectionSolver(UnsteadySolver):
             system.A.multAdd(self._work, self._b1[i], self._b1[i])
             if i == len(self._momentum) - 1 or self._momentum[i + 1] is not system:
                 system.A.zeroRowsColumns(self._bc_rows[i], 1.0)
+                # never a stale direct factor; nor with a forcing, whose gamma/dt rows move
+                # with the bodies: a stale ILU there took 8x the iterations (the settling
+                # disk), and its preconditioned residual norm gave positions 3e-4 apart
+                if system.ksp.getType() != "preonly":
+                    system.keep_preconditioner(self.preconditioner_age if self.forcing is None
+                                               else 1, (float(self.bdf[0].value),
+                                                        float(self.dt.value)))
                 system.ksp.setOperators(system.A)
 
     def _momentum_rhs(self, i: int) -> None:
@@ -402,10 +443,16 @@ class ProjectionSolver(UnsteadySolver):
         """out_i <- system_i^-1 b_i for every component i, from the initial guess start_i;
         u~ or u gets the components."""
         target = self.u_tent if what == "momentum" else self.u
+        its = {id(system): 0 for system in systems}
         for i, (system, b_i, m) in enumerate(zip(systems, b, self._maps)):
             out[i].x.array[:] = start.x.array[m]
-            self._solve(system.ksp, b_i, out[i], what)
+            self._solve(system.ksp, b_i, out[i], what, system)
+            its[id(system)] += system.ksp.getIterationNumber()
             target.x.array[m] = out[i].x.array
+        for system in systems:
+            system.last = its[id(system)]
+            if system.age <= 1:
+                system.fresh = system.last
 
     def step(self) -> None:
         """Advance from t to t + dt (the momentum and correction solves by component,
@@ -413,7 +460,7 @@ class ProjectionSolver(UnsteadySolver):
         self._advance_levels()
         self.t += float(self.dt.value)
         dim = self.mesh.geometry.dim
-        # 1. tentative velocity (initial guess: u^n)
+        # 1. tentative velocity (initial guess: u* = e1 u^n + e2 u^(n-1), the extrapolation)
         with self._timed("assembly"):
             if self.boundaries.time_dependent:
                 self.boundaries.update(self.t)
@@ -424,7 +471,9 @@ class ProjectionSolver(UnsteadySolver):
             for i in range(dim):
                 compat.set_bc(self._b1[i], self._component_bcs[i])
         with self._timed("solve"):
-            self._solve_components(self._momentum, self._b1, self.u_n, self._ut, "momentum")
+            e1, e2 = (float(c.value) for c in self.extrapolation)
+            np.add(e1 * self.u_n.x.array, e2 * self.u_nn.x.array, out=self._guess.x.array)
+            self._solve_components(self._momentum, self._b1, self._guess, self._ut, "momentum")
         # 2. pressure increment
         with self._timed("assembly"):
             self._pressure_rhs()
