@@ -119,3 +119,32 @@ def test_facet_vertex_coordinates_of_no_facets():
     """A rank without wall facets asks for none (dolfinx 0.9 divides by zero there)."""
     msh = mesh.create_unit_square(MPI.COMM_WORLD, 2, 2)
     assert compat.facet_vertex_coordinates(msh, np.zeros(0, np.int32)).shape == (0, 2, 3)
+
+
+def test_shared_csr_matrix_is_the_petsc_assembly():
+    """compat.SharedCSRMatrix (the projection's momentum matrix on one rank): the PETSc
+    matrix shares dolfinx's CSR values, equal to PETSc's own assembly of the form, also
+    after the coefficient changed and the form was assembled again."""
+    import ufl
+    from dolfinx import fem
+    from dolfinx.mesh import create_unit_square
+    from mpi4py import MPI
+    mesh = create_unit_square(MPI.COMM_SELF, 6, 5)
+    V = compat.scalar_space(mesh, 2)
+    w = fem.Function(compat.vector_space(mesh, 2))
+    w.x.array[:] = np.linspace(-1.0, 2.0, len(w.x.array))
+    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+    form = fem.form((3.0 * u * v + ufl.dot(w, ufl.grad(u)) * v) * ufl.dx)
+    shared = compat.SharedCSRMatrix(form)
+    for _ in range(2):
+        shared.assemble()
+        ref = compat.create_matrix(form)
+        compat.assemble_matrix(ref, form)
+        ref.assemble()
+        x = ref.createVecRight()
+        x.array[:] = np.cos(np.arange(x.getSize()))
+        y, z = x.duplicate(), x.duplicate()
+        ref.mult(x, y)
+        shared.A.mult(x, z)
+        assert y.norm() > 0.1 and (z - y).norm() <= 1e-14 * y.norm()
+        w.x.array[:] *= -2.0

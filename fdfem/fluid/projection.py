@@ -42,10 +42,21 @@ class _ComponentSystem:
     iterations of the solves just after it was last computed; ``last``: those of the
     step before."""
 
-    def __init__(self, form: fem.Form, A: PETSc.Mat, ksp: PETSc.KSP) -> None:
+    def __init__(self, form: fem.Form, A: PETSc.Mat, ksp: PETSc.KSP,
+                 shared_csr: compat.SharedCSRMatrix | None = None) -> None:
         self.form, self.A, self.ksp = form, A, ksp
+        self.shared_csr = shared_csr
         self.age, self.fresh, self.last = 0, 0, 0
         self.coefficients: tuple[float, ...] = ()
+
+    def assemble(self) -> None:
+        """The matrix of the form without conditions (values zeroed first)."""
+        if self.shared_csr is not None:
+            self.shared_csr.assemble()
+            return
+        self.A.zeroEntries()
+        compat.assemble_matrix(self.A, self.form)
+        self.A.assemble()
 
     def keep_preconditioner(self, max_age: int, coefficients: tuple[float, ...]) -> bool:
         """Keep the preconditioner of the steps before for this step's matrix (True) unless
@@ -192,20 +203,24 @@ class ProjectionSolver(UnsteadySolver):
         return adv if self.frame_velocity is None else adv - self.frame_velocity
 
     def _component_systems(self, bilinear: typing.Callable, prefix: str, ksp_type: str,
-                           pc_type: str, shared: bool,
-                           direct: str | None = None) -> list[_ComponentSystem]:
+                           pc_type: str, shared: bool, direct: str | None = None,
+                           per_step: bool = False) -> list[_ComponentSystem]:
         """One scalar system per component, or one for all when ``shared``; a Krylov
-        solve, or with ``direct`` (a factor package) LU factorised at the first solve."""
+        solve, or with ``direct`` (a factor package) LU factorised at the first solve.
+        ``per_step``: a matrix assembled every step, on one rank into dolfinx's CSR
+        arrays that the PETSc matrix shares (``compat.SharedCSRMatrix``)."""
         dim = self.mesh.geometry.dim
         us, vs = ufl.TrialFunction(self.Vs), ufl.TestFunction(self.Vs)
         systems = []
         for i in range(1 if shared else dim):
             form = fem.form(bilinear(component_field(us, i, dim), component_field(vs, i, dim)))
-            A = compat.create_matrix(form)
+            shared_csr = (compat.SharedCSRMatrix(form) if per_step and self.comm.size == 1
+                          else None)
+            A = compat.create_matrix(form) if shared_csr is None else shared_csr.A
             ksp = (lu_solver(self.comm, A, prefix, direct, self.options) if direct else
                    krylov_solver(self.comm, A, prefix, ksp_type, pc_type, self.scene.numerics.rtol,
                                  self.options))
-            systems.append(_ComponentSystem(form, A, ksp))
+            systems.append(_ComponentSystem(form, A, ksp, shared_csr))
         return systems * dim if shared else systems
 
     def _compile(self) -> None:
@@ -228,7 +243,8 @@ class ProjectionSolver(UnsteadySolver):
         # 1. tentative velocity, component by component
         self._momentum = self._component_systems(lambda u, v: self._momentum_forms(u, v)[0],
                                                  MOMENTUM, "bcgs", "bjacobi",
-                                                 self.forcing is None and self._same_dofs)
+                                                 self.forcing is None and self._same_dofs,
+                                                 per_step=True)
         extra = [self._momentum_forms(component_field(us, i, dim), component_field(vs, i, dim))[1]
                  for i in range(dim)]
         self._L1 = [None if L is None else fem.form(L) for L in extra]
@@ -382,9 +398,7 @@ class ProjectionSolver(UnsteadySolver):
         and columns replaced by the identity (as dolfinx's assembly with bcs does)."""
         for i, system in enumerate(self._momentum):
             if i == 0 or self._momentum[i - 1] is not system:
-                system.A.zeroEntries()
-                compat.assemble_matrix(system.A, system.form)
-                system.A.assemble()
+                system.assemble()
             g = compat.petsc_vec(self._component_values[i])
             g.copy(self._work)
             self._work.scale(-1.0)
