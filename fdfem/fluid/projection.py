@@ -98,6 +98,7 @@ class ProjectionSolver(UnsteadySolver):
     """
 
     u_tent: fem.Function                   # tentative velocity u~ of step 1
+    u_star: fem.Function                   # u* = e1 u^n + e2 u^(n-1), convecting in step 1
     phi: fem.Function                      # pressure increment of step 2
     pressure_bcs: list                     # phi = 0 on outflows
     rotational: bool
@@ -114,6 +115,7 @@ class ProjectionSolver(UnsteadySolver):
         self.p = fem.Function(self.Q, name="pressure")
         self._make_levels()
         self.u_tent = fem.Function(self.V)
+        self.u_star = fem.Function(self.V)      # the extrapolated velocity of step 1
         self.phi = fem.Function(self.Q)
         self._set_initial_velocity()
         self.boundaries = BoundarySet(mesh, facet_tags, groups, scene, self.V)
@@ -135,6 +137,7 @@ class ProjectionSolver(UnsteadySolver):
         self._attach_forcing(forcing)
         self._split_components()
         self._compile()
+        self._extrapolate()
         self._check_courant(projection=True)
         self.iterations = {"momentum": 0, "pressure": 0, "correction": 0}
 
@@ -198,9 +201,16 @@ class ProjectionSolver(UnsteadySolver):
         return per_step_form(a, quadrature), per_step_form(L, quadrature)
 
     def _advecting(self) -> ufl.core.expr.Expr:
-        """u* - V: the velocity relative to the mesh, which moves with V (the frame's)."""
-        adv = super()._advecting()
-        return adv if self.frame_velocity is None else adv - self.frame_velocity
+        """u* - V: the velocity relative to the mesh, which moves with V (the frame's).
+        u* = e1 u^n + e2 u^(n-1) is one function, summed at the nodes each step
+        (``_extrapolate``): the step's kernels then evaluate and pack one coefficient,
+        not two."""
+        return self.u_star if self.frame_velocity is None else self.u_star - self.frame_velocity
+
+    def _extrapolate(self) -> None:
+        """u* <- e1 u^n + e2 u^(n-1) at every node (ghosts included: the levels are)."""
+        e1, e2 = (float(c.value) for c in self.extrapolation)
+        np.add(e1 * self.u_n.x.array, e2 * self.u_nn.x.array, out=self.u_star.x.array)
 
     def _component_systems(self, bilinear: typing.Callable, prefix: str, ksp_type: str,
                            pc_type: str, shared: bool, direct: str | None = None,
@@ -237,7 +247,6 @@ class ProjectionSolver(UnsteadySolver):
         self._div = [self._fixed_matrix(phi * vs.dx(i) * ufl.dx) for i in range(dim)]
         self._grad = [self._fixed_matrix(phi.dx(i) * vs * ufl.dx) for i in range(dim)]
         self._ut = [fem.Function(self.Vs) for _ in range(dim)]      # the components of u~
-        self._guess = fem.Function(self.V)          # step 1's initial guess: u* (extrapolated)
         self._work = compat.ghosted_vector(self.Vs)
         self._work2 = self._work.duplicate()
         # 1. tentative velocity, component by component
@@ -325,6 +334,10 @@ class ProjectionSolver(UnsteadySolver):
 
     def _state_functions(self) -> dict[str, fem.Function]:
         return {**super()._state_functions(), "u_tent": self.u_tent, "phi": self.phi}
+
+    def load_state(self, state: typing.Mapping[str, typing.Any]) -> None:
+        super().load_state(state)
+        self._extrapolate()               # u* of the restored levels (as the sum was)
 
     @property
     def forced_velocity(self) -> fem.Function:
@@ -472,9 +485,10 @@ class ProjectionSolver(UnsteadySolver):
         """Advance from t to t + dt (the momentum and correction solves by component,
         one pressure solve)."""
         self._advance_levels()
+        self._extrapolate()
         self.t += float(self.dt.value)
         dim = self.mesh.geometry.dim
-        # 1. tentative velocity (initial guess: u* = e1 u^n + e2 u^(n-1), the extrapolation)
+        # 1. tentative velocity (initial guess: u*)
         with self._timed("assembly"):
             if self.boundaries.time_dependent:
                 self.boundaries.update(self.t)
@@ -485,9 +499,7 @@ class ProjectionSolver(UnsteadySolver):
             for i in range(dim):
                 compat.set_bc(self._b1[i], self._component_bcs[i])
         with self._timed("solve"):
-            e1, e2 = (float(c.value) for c in self.extrapolation)
-            np.add(e1 * self.u_n.x.array, e2 * self.u_nn.x.array, out=self._guess.x.array)
-            self._solve_components(self._momentum, self._b1, self._guess, self._ut, "momentum")
+            self._solve_components(self._momentum, self._b1, self.u_star, self._ut, "momentum")
         # 2. pressure increment
         with self._timed("assembly"):
             self._pressure_rhs()
