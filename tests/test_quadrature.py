@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import ufl
+from mpi4py import MPI
 from dolfinx import fem
 
 from fdfem import compat
@@ -78,10 +79,14 @@ def test_curved_mesh_the_quadrature_changes_the_flow_by_little(scheme):
 
 def test_straight_mesh_both_quadratures_are_the_same_computation():
     """With straight cells (geometry order 1) the straight cell's degree is UFL's: the two
-    choices give the same flow to the last bit."""
+    choices give the same flow, serially to the last bit.  On several ranks a second
+    mesh built in one process is distributed differently (two runs of the same scene
+    differ by 2e-8 in Cd and up to 1.4e-7 in Cl on 2 ranks), so there they agree to 1e-6."""
     sets = ["mesh.params.order=1", "time.t_end=0.05"]
     poly, geom = _series(sets), _series(sets + ["numerics.quadrature='geometry'"])
-    assert poly["Cd"] == geom["Cd"] and poly["Cl"] == geom["Cl"] and poly["u"] == geom["u"]
+    rtol = 0.0 if MPI.COMM_WORLD.size == 1 else 1e-6
+    for key in ("Cd", "Cl", "u"):
+        assert abs(poly[key] - geom[key]) <= rtol * abs(geom[key]), (key, poly[key], geom[key])
 
 
 def test_the_default_keeps_the_as_before_figures():
