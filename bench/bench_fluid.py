@@ -189,9 +189,10 @@ def main() -> None:
     p.add_argument("--schemes", nargs="+", default=["coupled", "krylov", "projection"],
                    choices=sorted(SCHEMES))
     p.add_argument("--levels", nargs="+", type=int, default=[0, 1, 2])
-    p.add_argument("--dts", nargs="+", type=float, default=[0.005, 0.0025])
+    # 0.0033: the largest step at the peer's accuracy (docs/method.md)
+    p.add_argument("--dts", nargs="+", type=float, default=[0.005, 0.0033, 0.0025])
     p.add_argument("--ranks", nargs="+", type=int, default=[1, 2])
-    p.add_argument("--parallel-dts", nargs="+", type=float, default=[0.0025],
+    p.add_argument("--parallel-dts", nargs="+", type=float, default=[0.0033, 0.0025],
                    help="time steps of the runs on more than one rank")
     p.add_argument("--out", type=Path, default=OUT, help="CSV file (the PNG goes next to it)")
     p.add_argument("--resume", action="store_true",
