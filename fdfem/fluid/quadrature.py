@@ -9,9 +9,9 @@ default) integrates the per-step forms at the degree of their integrand as on a 
 cell; ``"geometry"`` keeps UFL's estimate.
 
 Measured on DFG 2D-2 (level 1, projection, dt 0.0025, 1759 steps, 1 rank; docs/method.md,
-"The quadrature of the per-step forms"): Cd_max, Cl_max and St change by 1.8e-7, 3.2e-7
-and 2.6e-8 relative (the discretisation error is 7e-4 to 1e-2), and the step's assembly
-by -30 %.  On a mesh of straight cells both choices give the same degree.
+"The per-step forms' quadrature, a kept ILU, u* and a shared CSR matrix"): Cd_max, Cl_max
+and St change by 1.8e-7, 3.2e-7 and 2.6e-8 relative (the discretisation error is 7e-4 to
+1e-2), and the run's assembly time by 20-35 %.  On a mesh of straight cells both choices give the same degree.
 """
 from __future__ import annotations
 
