@@ -14,9 +14,11 @@ from fdfem.fluid.projection import PRECONDITIONER_AGE, _ComponentSystem
 from fdfem.meshing import build_mesh
 from fdfem.scene.schema import load_scene
 
+from test_projection_speedup import DFG_COARSE
+
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
-COARSE = ["time.scheme='projection'", "mesh.h=0.04", "mesh.params.h_cylinder=0.006",
-          "time.dt=0.005", "time.t_end=0.3"]
+# the coarse kick-started start of test_projection_speedup, at the default quadrature
+COARSE = [s for s in DFG_COARSE if not s.startswith("numerics.quadrature")]
 
 
 def _solver(age: int):

@@ -17,12 +17,11 @@ from fdfem.meshing import build_mesh
 from fdfem.scene.schema import load_scene
 from fdfem.simulation import Simulation
 from reference_mesh import tolerance
+from test_projection_speedup import DFG_COARSE, REF_MESH
 
 DEMOS = Path(__file__).resolve().parents[1] / "demos"
-COARSE = ["time.scheme='projection'", "mesh.h=0.04", "mesh.params.h_cylinder=0.006",
-          "time.dt=0.005", "time.t_end=0.3", "analysis.start=0.0"]
-# the coarse mesh's sum of x over its nodes (gmsh 4.8): tests/reference_mesh.py
-REF_MESH = 5145.015272924391
+# the coarse kick-started start of test_projection_speedup, at the default quadrature
+COARSE = [s for s in DFG_COARSE if not s.startswith("numerics.quadrature")]
 
 
 def _convection(order: int) -> tuple[ufl.Form, fem.Function]:
@@ -93,6 +92,6 @@ def test_the_default_keeps_the_as_before_figures():
     """The coarse start's figures of tests/test_projection_speedup.py (computed with the
     geometry's degree) hold with the default to 1e-5 (on the reference mesh)."""
     poly = _series([])
-    tol = tolerance(poly["mesh"], REF_MESH, 1e-5, 1e-2)   # another generator: the spread of meshes
+    tol = tolerance(poly["mesh"], REF_MESH["dfg-2d-2"], 1e-5, 1e-2)   # another generator: the spread of meshes
     assert abs(poly["Cd"] / 3.2921575227408177 - 1) < tol, poly["Cd"]
     assert abs(poly["Cl"] / 0.30903287059860957 - 1) < tol, poly["Cl"]

@@ -126,7 +126,6 @@ class ProjectionSolver(UnsteadySolver):
             dofs = fem.locate_dofs_topological(self.Q, fdim, self.boundaries.outflow_facets)
             self.pressure_bcs = [fem.dirichletbc(PETSc.ScalarType(0.0), dofs, self.Q)]
         self.rotational = scene.numerics.projection == "rotational"
-        self.preconditioner_age = PRECONDITIONER_AGE
         # [frame]: the mesh translates with velocity V (fdfem.coupling.frame sets it before
         # each step); the convecting velocity is then u* - V.  None (nothing compiled in)
         # without a frame
@@ -135,6 +134,10 @@ class ProjectionSolver(UnsteadySolver):
         self.num_dofs = (self.V.dofmap.index_map.size_global * self.V.dofmap.index_map_bs
                          + self.Q.dofmap.index_map.size_global)
         self._attach_forcing(forcing)
+        # never with a forcing, whose gamma/dt rows move with the bodies: a kept ILU there
+        # took 8x the iterations (the settling disk), and its preconditioned residual norm
+        # gave positions 3e-4 apart
+        self.preconditioner_age = PRECONDITIONER_AGE if self.forcing is None else 1
         self._split_components()
         self._compile()
         self._extrapolate()
@@ -418,13 +421,9 @@ class ProjectionSolver(UnsteadySolver):
             system.A.multAdd(self._work, self._b1[i], self._b1[i])
             if i == len(self._momentum) - 1 or self._momentum[i + 1] is not system:
                 system.A.zeroRowsColumns(self._bc_rows[i], 1.0)
-                # never a stale direct factor; nor with a forcing, whose gamma/dt rows move
-                # with the bodies: a stale ILU there took 8x the iterations (the settling
-                # disk), and its preconditioned residual norm gave positions 3e-4 apart
-                if system.ksp.getType() != "preonly":
-                    system.keep_preconditioner(self.preconditioner_age if self.forcing is None
-                                               else 1, (float(self.bdf[0].value),
-                                                        float(self.dt.value)))
+                if system.ksp.getType() != "preonly":       # never a stale direct factor
+                    system.keep_preconditioner(self.preconditioner_age,
+                                               (float(self.bdf[0].value), float(self.dt.value)))
                 system.ksp.setOperators(system.A)
 
     def _momentum_rhs(self, i: int) -> None:
