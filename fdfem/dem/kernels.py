@@ -178,12 +178,14 @@ def _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega, prin
     through those kernels.  Returns True if a body moved by more than sqrt(lim) since ``ref_pos``."""
     h = 0.5 * dt
     dmax = 0.0
+    tmax = 0.0      # the largest pending |turn|^2
     for b in range(pos.shape[0]):
         if not sphere[b]:
             continue
         im = inv_mass[b]
         inertia = principal[b, 0]
         d = 0.0
+        t2 = 0.0
         for a in range(3):
             fa = cforce[b, a] + fext[b, a]             # force/torque written at the end
             ta = ctorque[b, a] + text[b, a]
@@ -197,23 +199,25 @@ def _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega, prin
             pos[b, a] = x
             e = x - ref_pos[b, a]
             d += e * e
-            omega[b, a] = l / inertia
+            w = l / inertia
+            omega[b, a] = w
+            # the turn exp(h L / 2I) of a sphere changes nothing but its orientation:
+            # its half-angle vector (dt/2) w summed over sub-steps, applied below
+            u = turn[b, a] + h * w
+            turn[b, a] = u
+            t2 += u * u
             cforce[b, a] = 0.0
             ctorque[b, a] = 0.0
         if select[b]:
             dmax = max(dmax, d)
-        # the turn exp(h L / 2I) of a sphere changes nothing but its orientation: summed
-        # over sub-steps and applied once it exceeds TURN_FLUSH (and at the end)
-        f = 0.5 * dt / inertia
-        u0 = turn[b, 0] + f * angmom[b, 0]
-        u1 = turn[b, 1] + f * angmom[b, 1]
-        u2 = turn[b, 2] + f * angmom[b, 2]
-        if u0 * u0 + u1 * u1 + u2 * u2 > TURN_FLUSH:
-            rotate_by_half_angle(quat, b, u0, u1, u2)
-            u0 = u1 = u2 = 0.0
-        turn[b, 0] = u0
-        turn[b, 1] = u1
-        turn[b, 2] = u2
+        tmax = max(tmax, t2)
+    if tmax > TURN_FLUSH:
+        # in a pass of its own: with the rotation in the loop above (even behind this
+        # rare branch) that loop took 17 instead of 9 ns a body (N = 1000-8000)
+        for b in range(pos.shape[0]):
+            if sphere[b] and turn[b, 0] ** 2 + turn[b, 1] ** 2 + turn[b, 2] ** 2 > TURN_FLUSH:
+                rotate_by_half_angle(quat, b, turn[b, 0], turn[b, 1], turn[b, 2])
+                turn[b, 0] = turn[b, 1] = turn[b, 2] = 0.0
     moved = dmax > lim
     if others.shape[0]:
         _close_step(dt, dim, pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia,
