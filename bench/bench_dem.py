@@ -254,7 +254,7 @@ def profile(count: int, t_settle: float, substeps: int, calls: int = 100) -> Non
         "body pass (kicks, drift, turn, rebuild test)": best(lambda: kernels._body_pass(
             0.0, 3, lim, sphere, others, b.position, b.velocity, b.quat, b.angmom, b.omega,
             b.principal, b.motion, b.axis, b.axis_inertia, b.inv_mass, b.force, b.torque,
-            s.cforce, s.ctorque, s.fext, s.text, s.ref_pos, s.select, s.turn)),
+            s.cforce, s.ctorque, s.fext, s.text, s.ref_pos, s.select, s.turn, 0, count)),
         "pair forces": best(lambda: pair_forces(
             s.pair_i, s.pair_j, s.hist, s.npairs[0], b.position, b.velocity, b.omega, b.radius,
             b.inv_mass, b.round, s.cforce, s.ctorque, s.par, h)),

@@ -41,6 +41,8 @@ def test_split_equals_serial_and_ranks_agree():
     assert split.kinetic_energy() == pytest.approx(serial.kinetic_energy(), rel=1e-12)
     assert split.num_contacts == serial.num_contacts
     assert split.rebuilds == serial.rebuilds
+    if comm.size == 2:      # the ranges were moved to the work (the contacts are low)
+        assert split.split.bounds[1] < 120, split.split.bounds
     # every rank holds the same state, bit for bit
     mine = np.concatenate([b.position.ravel(), b.velocity.ravel(), b.angmom.ravel(),
                            b.quat.ravel(), split.cforce.ravel()])
@@ -75,3 +77,15 @@ def test_the_scene_default_threshold_is_the_dem_one():
     from fdfem.dem.system import SPLIT_MIN_BODIES
     from fdfem.scene.schema import DemConfig
     assert DemConfig().split_min_bodies == SPLIT_MIN_BODIES
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size != 2, reason="two ranks")
+def test_balanced_bounds_split_the_work_equally():
+    """Rank 0's 50 bodies cost 3 each, rank 1's 1 each: 200 in all, the new boundary at
+    the 34th body (33 x 3 = 99 < 100); within 3 % of the mean nothing moves."""
+    from fdfem.dem.split import GhostExchange
+    x = GhostExchange(MPI.COMM_WORLD, 100)
+    assert list(x.bounds) == [0, 50, 100]
+    work = np.full(50, 3.0 if x.comm.rank == 0 else 1.0)
+    assert list(x.balanced_bounds(work)) == [0, 34, 100]
+    assert x.balanced_bounds(np.full(50, 1.0 if x.comm.rank == 0 else 1.02)) is None

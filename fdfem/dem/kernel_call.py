@@ -40,9 +40,15 @@ class KernelCall:
         self._kept: tuple = ()
 
     def __call__(self, *args: Any) -> Any:
+        return self.entry(*args)(*args)
+
+    def entry(self, *args: Any) -> Callable:
+        """The compiled overload for arguments of the types of ``args``: a loop that
+        passes the same arrays many times calls it directly (building the key above
+        costs ~10 us for the 40 arrays of a split DEM step)."""
         key = _identity(args)
         if self._entry is None or key != self._key:
             signature = tuple(typeof(a, Purpose.argument) for a in args)
             self._entry = self.kernel.compile(signature)
             self._key, self._kept = key, args
-        return self._entry(*args)
+        return self._entry

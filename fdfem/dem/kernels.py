@@ -167,7 +167,7 @@ def _flush_turns(quat, turn, bodies):
 @numba.njit(cache=True)
 def _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega, principal, motion,
                axis, axis_inertia, inv_mass, force, torque, cforce, ctorque, fext, text, ref_pos,
-               select, turn):
+               select, turn, first, stop):
     """The closing half of one step and the opening half of the next in one pass over the
     bodies (:func:`_close_step` then :func:`_open_step`, the same numbers in the same
     order per body).  Spheres (``sphere``) inline: (h F) / m, w = L/I and the turn
@@ -175,11 +175,12 @@ def _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega, prin
     work, in numba's reference counting), but summed in ``turn`` and applied when it
     exceeds TURN_FLUSH (:func:`_flush_turns` at the end); their totals F, T kept in
     registers (the sub-cycle's last :func:`_close_step` writes them); the others
-    through those kernels.  Returns True if a body moved by more than sqrt(lim) since ``ref_pos``."""
+    through those kernels.  Spheres are looked for in [first, stop) (a rank's range).
+    Returns True if a body moved by more than sqrt(lim) since ``ref_pos``."""
     h = 0.5 * dt
     dmax = 0.0
     tmax = 0.0      # the largest pending |turn|^2
-    for b in range(pos.shape[0]):
+    for b in range(first, stop):
         if not sphere[b]:
             continue
         im = inv_mass[b]
@@ -214,7 +215,7 @@ def _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega, prin
     if tmax > TURN_FLUSH:
         # in a pass of its own: with the rotation in the loop above (even behind this
         # rare branch) that loop took 17 instead of 9 ns a body (N = 1000-8000)
-        for b in range(pos.shape[0]):
+        for b in range(first, stop):
             if sphere[b] and turn[b, 0] ** 2 + turn[b, 1] ** 2 + turn[b, 2] ** 2 > TURN_FLUSH:
                 rotate_by_half_angle(quat, b, turn[b, 0], turn[b, 1], turn[b, 2])
                 turn[b, 0] = turn[b, 1] = turn[b, 2] = 0.0
@@ -254,7 +255,8 @@ def substeps(nsteps, dt, dim, search, skin, bodies, loads, lists, walls, par, co
         if s < nsteps - 1:
             moved = _body_pass(dt, dim, lim, sphere, others, pos, vel, quat, angmom, omega,
                                principal, motion, axis, axis_inertia, inv_mass, force, torque,
-                               cforce, ctorque, fext, text, ref_pos, select, turn)
+                               cforce, ctorque, fext, text, ref_pos, select, turn, 0,
+                               pos.shape[0])
         else:
             _close_step(dt, dim, pos, vel, quat, angmom, omega, principal, motion, axis,
                         axis_inertia, inv_mass, force, torque, cforce, ctorque, fext, text, every)
@@ -321,4 +323,5 @@ def next_substep(last, dt, dim, skin, sphere, others, bodies, loads, lists, idx)
         return False
     return _body_pass(dt, dim, (0.5 * skin) ** 2, sphere, others, pos, vel, quat, angmom, omega,
                       principal, motion, axis, axis_inertia, inv_mass, force, torque, cforce,
-                      ctorque, fext, text, ref_pos, select, turn)
+                      ctorque, fext, text, ref_pos, select, turn, own[0], own[1])
+

@@ -22,20 +22,36 @@ def build_pairs(pos, radius, select, skin, pair_i, pair_j, first=0, stop=-1):
     again."""
     n = pos.shape[0]
     cap = pair_i.shape[0]
+    stop = n if stop < 0 else stop
     rmax = 0.0
+    for b in range(n):
+        if select[b]:
+            rmax = max(rmax, radius[b])
+    cell = 2.0 * rmax + skin
+    # only the bodies within a pair's reach of the box of those in [first, stop) can be
+    # in one of its pairs: a rank of a split bins and searches those alone (serially:
+    # all selected bodies)
+    near_lo = np.full(3, np.inf)
+    near_hi = np.full(3, -np.inf)
+    for b in range(first, stop):
+        if select[b]:
+            for a in range(3):
+                near_lo[a] = min(near_lo[a], pos[b, a] - cell)
+                near_hi[a] = max(near_hi[a], pos[b, a] + cell)
+    binned = np.zeros(n, np.bool_)
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     m = 0
     for b in range(n):
-        if select[b]:
+        if select[b] and (near_lo[0] <= pos[b, 0] <= near_hi[0] and near_lo[1] <= pos[b, 1] <= near_hi[1]
+                          and near_lo[2] <= pos[b, 2] <= near_hi[2]):
+            binned[b] = True
             m += 1
-            rmax = max(rmax, radius[b])
             for a in range(3):
                 lo[a] = min(lo[a], pos[b, a])
                 hi[a] = max(hi[a], pos[b, a])
     if m < 2:
         return 0
-    cell = 2.0 * rmax + skin
     dims = np.empty(3, np.int64)
     while True:
         total = 1
@@ -48,7 +64,7 @@ def build_pairs(pos, radius, select, skin, pair_i, pair_j, first=0, stop=-1):
     head = np.zeros(total + 1, np.int64)
     cid = np.empty(n, np.int64)
     for b in range(n):
-        if select[b]:
+        if binned[b]:
             cx = min(int((pos[b, 0] - lo[0]) / cell), dims[0] - 1)
             cy = min(int((pos[b, 1] - lo[1]) / cell), dims[1] - 1)
             cz = min(int((pos[b, 2] - lo[2]) / cell), dims[2] - 1)
@@ -60,13 +76,12 @@ def build_pairs(pos, radius, select, skin, pair_i, pair_j, first=0, stop=-1):
     order = np.empty(m, np.int64)
     fill = head[:-1].copy()
     for b in range(n):  # bodies in increasing index within each cell
-        if select[b]:
+        if binned[b]:
             order[fill[cid[b]]] = b
             fill[cid[b]] += 1
     count = 0
-    stop = n if stop < 0 else stop
     for i in range(stop):
-        if not select[i]:
+        if not binned[i]:
             continue
         c = cid[i]
         cz = c % dims[2]

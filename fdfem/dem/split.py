@@ -28,6 +28,12 @@ __all__ = ["GhostExchange", "STATE_COLUMNS"]
 
 # what a rank sends of a ghost each step: x, v, w
 GHOST_COLUMNS = 9
+# a step's cost on a rank, in ns (kernel profile at N = 8000, bench_dem.py --profile):
+# per own body (its pass), per pair of the Verlet list with i its own (the distance
+# test), per such pair touching (the contact law)
+BODY_WORK, PAIR_WORK, TOUCH_WORK = 9.0, 2.0, 50.0
+# the ranges are moved when the most loaded rank has this much more than the mean
+IMBALANCE = 1.03
 # the body arrays gathered at the end of a sub-cycle (columns of each)
 STATE_COLUMNS = (("position", 3), ("velocity", 3), ("quat", 4), ("angmom", 3), ("omega", 3),
                  ("force", 3), ("torque", 3))
@@ -48,49 +54,76 @@ class GhostExchange:
         self.sent = np.zeros(0, np.int64)                      # my bodies others hold as ghosts
         self.sent_counts = np.zeros(size, np.int64)            # ... per requesting rank
         self.rows = self.bounds[1:] - self.bounds[:-1]
+        from fdfem.dem.mpi_calls import handles
+        self._mpi = np.array(handles(comm), np.int64)
+        # this rank's wall time in the exchanges, in the steps, in the rebuilds
+        self.seconds = np.zeros(3)
+
+    def set_bounds(self, bounds: np.ndarray) -> None:
+        """New index ranges (the ghost lists must be set anew after this)."""
+        self.bounds = np.asarray(bounds, np.int64)
+        self.lo, self.hi = int(self.bounds[self.comm.rank]), int(self.bounds[self.comm.rank + 1])
+        self.rows = self.bounds[1:] - self.bounds[:-1]
+
+    def balanced_bounds(self, work: np.ndarray) -> np.ndarray | None:
+        """Index ranges of equal estimated work, from every rank's ``work`` per own body;
+        None while the present ranges are within IMBALANCE of the mean (every rank gets
+        the same answer)."""
+        full = np.empty(int(self.bounds[-1]))
+        self.comm.Allgatherv(np.ascontiguousarray(work), [full, (self.rows, self.bounds[:-1]),
+                                                           self.MPI.DOUBLE])
+        total = np.concatenate([[0.0], np.cumsum(full)])
+        size = self.comm.size
+        loads = total[self.bounds[1:]] - total[self.bounds[:-1]]
+        if loads.max() <= IMBALANCE * total[-1] / size:
+            return None
+        inner = np.searchsorted(total, total[-1] * np.arange(1, size) / size)
+        bounds = np.concatenate([[0], np.clip(inner, 1, len(full) - 1), [len(full)]])
+        return np.maximum.accumulate(bounds).astype(np.int64)
 
     @property
     def own(self) -> np.ndarray:
         return np.array([self.lo, self.hi], np.int64)
 
     def set_ghosts(self, pair_i: np.ndarray, pair_j: np.ndarray) -> None:
-        """New ghost lists from this rank's pairs; the owners learn what to send."""
-        g = np.unique(np.concatenate([pair_i, pair_j]))
-        g = g[(g < self.lo) | (g >= self.hi)]
+        """New ghost lists from this rank's pairs; the owners learn what to send, and the
+        exchange's buffers are laid out: to (from) each rank its bodies' (ghosts') x, v, w
+        (GHOST_COLUMNS values each, in index order), then one flag slot."""
+        held = np.zeros(int(self.bounds[-1]), bool)
+        held[pair_i] = True
+        held[pair_j] = True
+        held[self.lo:self.hi] = False
+        g = np.flatnonzero(held)
         self.ghosts = g
         owner = np.searchsorted(self.bounds, g, side="right") - 1
         self.ghost_counts = np.bincount(owner, minlength=self.comm.size).astype(np.int64)
-        wanted = self.comm.alltoall(np.split(g, np.cumsum(self.ghost_counts)[:-1]))
-        self.sent = np.concatenate(wanted).astype(np.int64)
-        self.sent_counts = np.array([len(w) for w in wanted], np.int64)
+        self.sent_counts = np.empty_like(self.ghost_counts)
+        self.comm.Alltoall(self.ghost_counts, self.sent_counts)
+        self.sent = np.empty(int(self.sent_counts.sum()), np.int64)
+        gd, sd = np.cumsum(self.ghost_counts) - self.ghost_counts, np.cumsum(self.sent_counts) - self.sent_counts
+        self.comm.Alltoallv([g, (self.ghost_counts, gd), self.MPI.INT64_T],
+                            [self.sent, (self.sent_counts, sd), self.MPI.INT64_T])
+        to = np.repeat(np.arange(self.comm.size), self.sent_counts)
+        self.ghost_offset = np.arange(len(g), dtype=np.int64) * GHOST_COLUMNS + owner
+        self.sent_offset = np.arange(len(self.sent), dtype=np.int64) * GHOST_COLUMNS + to
+        sc, rc = self.sent_counts * GHOST_COLUMNS + 1, self.ghost_counts * GHOST_COLUMNS + 1
+        self.flags = np.cumsum(sc) - 1                 # my flag in each rank's block
+        self.flags_in = np.cumsum(rc) - 1              # each rank's flag in what I receive
+        self.send = np.zeros(int(sc.sum()))
+        self.recv = np.zeros(int(rc.sum()))
+        send_spec = sc.astype(np.int32), (np.cumsum(sc) - sc).astype(np.int32)
+        recv_spec = rc.astype(np.int32), (np.cumsum(rc) - rc).astype(np.int32)
+        self._send_spec = [self.send, send_spec, self.MPI.DOUBLE]
+        self._recv_spec = [self.recv, recv_spec, self.MPI.DOUBLE]
+        # what the kernels of fdfem.dem.split_kernels take (layout there)
+        self.arrays = (self.send, *send_spec, self.recv, *recv_spec, self.flags_in, self.ghosts,
+                       self.ghost_offset, self.sent, self.sent_offset, self.flags, self._mpi,
+                       self.seconds)
 
-    def _alltoall(self, send: np.ndarray, send_counts: np.ndarray, recv_counts: np.ndarray,
-                  width: int) -> np.ndarray:
-        MPI = self.MPI
-        sc, rc = send_counts * width, recv_counts * width
-        recv = np.empty(int(rc.sum()))
-        self.comm.Alltoallv([send, (sc, np.cumsum(sc) - sc), MPI.DOUBLE],
-                            [recv, (rc, np.cumsum(rc) - rc), MPI.DOUBLE])
-        return recv
-
-    def ghost_states(self, pos: np.ndarray, vel: np.ndarray, omega: np.ndarray,
-                     moved: bool) -> bool:
-        """Send the states of my bodies that others hold as ghosts (and my rebuild flag
-        to every rank), receive my ghosts'; True if any rank's flag is set."""
-        s = self.sent
-        body = np.hstack([pos[s], vel[s], omega[s]])
-        flag = np.array([1.0 if moved else 0.0])
-        parts, k = [], 0
-        for c in self.sent_counts:          # to rank r: its ghosts of mine, then my flag
-            parts += [body[k:k + c].ravel(), flag]
-            k += c
-        recv = self._alltoall(np.concatenate(parts), self.sent_counts * GHOST_COLUMNS + 1,
-                              self.ghost_counts * GHOST_COLUMNS + 1, 1)
-        last = np.cumsum(self.ghost_counts * GHOST_COLUMNS + 1) - 1   # each rank's flag
-        data = np.delete(recv, last).reshape(-1, GHOST_COLUMNS)
-        g = self.ghosts
-        pos[g], vel[g], omega[g] = data[:, 0:3], data[:, 3:6], data[:, 6:9]
-        return bool(moved or recv[last].any())
+    def exchange(self) -> None:
+        """Send what :func:`fdfem.dem.kernels.pack_ghosts` put in ``send``, receive the
+        ghosts' states and every rank's rebuild flag (at ``flags_in``) into ``recv``."""
+        self.comm.Alltoallv(self._send_spec, self._recv_spec)
 
     def gather_positions(self, pos: np.ndarray) -> None:
         """Every body's position from its owner (before a rebuild)."""

@@ -28,6 +28,7 @@ path) every rank computes everything.
 from __future__ import annotations
 
 import math
+import time
 from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
@@ -35,12 +36,12 @@ import numpy as np
 from fdfem.dem.contact_law import HIST, ContactModel
 from fdfem.dem.integrator import FREE
 from fdfem.dem.kernel_call import KernelCall
-from fdfem.dem.kernels import (contact_forces, contact_substep, next_substep, open_substep,
-                               rebuild_lists, sphere_bodies, substeps)
+from fdfem.dem.kernels import (contact_forces, open_substep, rebuild_lists, sphere_bodies,
+                               substeps)
 from fdfem.dem.narrow_phase import curved_wall_forces, shaped_forces
 from fdfem.dem.pairs import needs_rebuild
 from fdfem.dem.rigid import RigidBodies, assign_array, pad3
-from fdfem.dem.split import GhostExchange
+from fdfem.dem.split import BODY_WORK, PAIR_WORK, TOUCH_WORK, GhostExchange
 from fdfem.dem.walls import PlaneWall
 from fdfem.scene.config import ConfigError
 
@@ -147,13 +148,16 @@ class DemSystem:
         # the kernels that take the tuples of arrays below, typed once for these arrays
         self._rebuild_lists, self._contact_forces, self._substeps = (
             KernelCall(rebuild_lists), KernelCall(contact_forces), KernelCall(substeps))
-        self._open_substep, self._contact_substep, self._next_substep = (
-            KernelCall(open_substep), KernelCall(contact_substep), KernelCall(next_substep))
+        self._open_substep = KernelCall(open_substep)
         self.fast = bool(b.round.all() and not self.curved_walls and not b.has_prescribed)
         split = (comm is not None and comm.size > 1 and self.fast and self.search
                  and n >= split_min_bodies * comm.size)
         self.comm = comm if split else None
         self.split = GhostExchange(self.comm, n) if self.comm else None
+        if self.split:      # imported here: it loads the MPI library into numba's linker
+            from fdfem.dem.split_kernels import pack_ghosts, split_steps
+            self._pack_ghosts, self._split_steps = pack_ghosts, KernelCall(split_steps)
+            self._balanced_at = 0.0     # this rank's x.seconds[1:] at the last _balance
         self.own = self.split.own if self.split else np.array([0, n], np.int64)
         self._shaped = np.flatnonzero(~b.round)
         self._shaped_pairs = np.zeros(0, np.int64)   # Verlet-list rows with a shaped body
@@ -403,10 +407,13 @@ class DemSystem:
         self.counts[2] = 0
 
     def _advance_split(self, n: int, h: float) -> None:
-        """:meth:`_advance_fast` split across ranks (:mod:`fdfem.dem.split`): per step the
-        ghosts' states in, the contacts of this rank's bodies (numba), its bodies closed
-        and opened (numba); every body gathered at the end."""
+        """:meth:`_advance_fast` split across ranks (:mod:`fdfem.dem.split`): the steps in
+        numba up to a rebuild (:func:`~fdfem.dem.split_kernels.split_steps`: per step the
+        exchange of the ghosts' states, this rank's contacts, its bodies closed and
+        opened, what the others need packed); the rebuilds, when a body of any rank moved
+        by half the skin, in Python; every body gathered at the end."""
         b, x = self.bodies, self.split
+        self._balance()
         bodies, loads, walls = self._body_arrays(), self._loads(), self._walls()
         lists = self._lists()
         idx = np.arange(x.lo, x.hi)
@@ -417,20 +424,60 @@ class DemSystem:
         self._contact_loads[:, :x.lo] = 0.0         # others' rows: only ghost loads add up here
         self._contact_loads[:, x.hi:] = 0.0
         moved = self._open_substep(h, b.dim, self.skin, bodies, loads, lists, idx)
-        for s in range(n):
-            if x.ghost_states(b.position, b.velocity, b.omega, moved):
-                x.gather_positions(b.position)
-                self._rebuild()
-                lists = self._lists()
-                x.set_ghosts(self.pair_i[:self.npairs[0]], self.pair_j[:self.npairs[0]])
-                x.ghost_states(b.position, b.velocity, b.omega, False)
-            self._contact_substep(False, h, self.search, self.skin, bodies, loads, lists,
-                                  walls, self.par, self.counts)
-            self._contact_loads[:, x.ghosts] = 0.0   # the owner has the full loads
-            moved = self._next_substep(s == n - 1, h, b.dim, self.skin, sphere, others,
-                                       bodies, loads, lists, idx)
+        self._pack_ghosts(x.send, x.sent, x.sent_offset, x.flags, b.position, b.velocity, b.omega,
+                          moved)
+        s = 0
+        while True:
+            s = self._split_steps(s, n, h, b.dim, self.skin, sphere, others, bodies, loads, lists,
+                                  walls, self.par, self.counts, idx, x.arrays)
+            if s == n:
+                break
+            # a body moved by half the skin: every rank rebuilds, then step s
+            x.gather_positions(b.position)
+            start = time.perf_counter()
+            self._rebuild()
+            x.seconds[2] += time.perf_counter() - start
+            lists = self._lists()
+            x.set_ghosts(self.pair_i[:self.npairs[0]], self.pair_j[:self.npairs[0]])
+            self._pack_ghosts(x.send, x.sent, x.sent_offset, x.flags, b.position, b.velocity,
+                              b.omega, False)
         x.gather_state(b, (self.cforce, self.ctorque))
         self.num_contacts = self._touching()
+
+    def _balance(self) -> None:
+        """Move the ranks' index ranges to equal work (:meth:`GhostExchange.balanced_bounds`)
+        when a rank has 3 % more than the mean: as bodies settle the contacts gather in
+        the lower slab.  A body's work is modelled (its pass, its pairs, its touching
+        pairs) and scaled by the time its rank measured for its range since the last call
+        (steps and rebuilds, without the waits): the model alone left one rank 15 % over
+        the other.  Between sub-cycles every rank holds all bodies; the contact lists are
+        gathered as for a checkpoint and each rank keeps those of its new range (the same
+        pairs, order and histories: the run stays that of one rank)."""
+        x = self.split
+        m = int(self.npairs[0])
+        i = self.pair_i[:m]
+        mine = (i >= x.lo) & (i < x.hi)
+        weight = PAIR_WORK + TOUCH_WORK * (self.hist[:m, 0][mine] > 0.0)
+        work = BODY_WORK + np.bincount(i[mine] - x.lo, weights=weight, minlength=x.hi - x.lo)
+        spent = x.seconds[1] + x.seconds[2]
+        if spent > self._balanced_at:
+            work *= (spent - self._balanced_at) / work.sum()
+        self._balanced_at = spent
+        bounds = x.balanced_bounds(work)
+        if bounds is None:
+            return
+        contacts = self._gathered_contacts()
+        m = int(contacts["npairs"][0])
+        if m > self.pair_i.shape[0]:
+            self._grow(m)
+        self.pair_i[:m], self.pair_j[:m] = contacts["pair_i"][:m], contacts["pair_j"][:m]
+        self.hist[:m] = contacts["hist"][:m]
+        for name in ("near", "whist", "npairs"):
+            assign_array(self, name, contacts[name])
+        x.set_bounds(bounds)
+        self.own = x.own
+        self._keep_own_contacts()
+        x.set_ghosts(self.pair_i[:self.npairs[0]], self.pair_j[:self.npairs[0]])
 
     def _step_python(self, h: float) -> None:
         b = self.bodies

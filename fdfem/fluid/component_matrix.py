@@ -27,6 +27,7 @@ from dolfinx import fem
 from petsc4py import PETSc
 
 from fdfem import compat
+from fdfem.native import loaded_library
 from fdfem.fluid.spaces import TaylorHood
 
 __all__ = ["ComponentStepMatrix"]
@@ -51,12 +52,11 @@ def _gather(comm, imap, owned: np.ndarray, wanted: np.ndarray) -> np.ndarray:
 def _petsc_function(name: str) -> typing.Any:
     """A C function of the PETSc library this process has loaded (None if absent):
     petsc4py 3.18 does not wrap ``MatUpdateMPIAIJWithArray``."""
-    with open("/proc/self/maps") as maps:
-        paths = [line.split()[-1] for line in maps if "libpetsc" in line]
-    if not paths:
+    path = loaded_library("libpetsc")
+    if path is None:
         return None
     try:
-        function = getattr(ctypes.CDLL(paths[0]), name)
+        function = getattr(ctypes.CDLL(path), name)
     except (OSError, AttributeError):
         return None
     function.argtypes, function.restype = [ctypes.c_void_p, ctypes.c_void_p], ctypes.c_int
