@@ -138,7 +138,7 @@ class ContactModel:
 
 
 # --- the law (numba) ---------------------------------------------------------------
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def contact_force(delta, n0, n1, n2, vr0, vr1, vr2, m_eff, r_eff, hist, row, par, dt):
     """Force (on body A, normal n from B to A) of one contact, eqs. (8)-(9); updates the
     history hist[row] = [delta_{k-1}, delta_{k-2}, xi0, xi1, xi2].  vr = v_A - v_B at the
@@ -188,7 +188,7 @@ def contact_force(delta, n0, n1, n2, vr0, vr1, vr2, m_eff, r_eff, hist, row, par
     return fn * n0 + f0, fn * n1 + f1, fn * n2 + f2, fn
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def apply_force(b, f0, f1, f2, r0, r1, r2, force, torque):
     """force[b] += f and torque[b] += r x f (r: lever arm from the centre of mass)."""
     force[b, 0] += f0
