@@ -28,6 +28,19 @@ def _identity(arg: Any) -> Hashable:
     return type(arg)
 
 
+def _type_key(arg: Any) -> Hashable:
+    """What numba's type of ``arg`` is made of (an array's dtype, ndim, layout, whether
+    writeable and aligned; a scalar's Python type), found in ~1 us where numba's typeof
+    takes ~6 us an array: new arrays of known types (the split DEM's exchange buffers
+    after a rebuild) find their overload without typing."""
+    if isinstance(arg, np.ndarray):
+        f = arg.flags
+        return (arg.dtype, arg.ndim, f.c_contiguous, f.f_contiguous, f.writeable, f.aligned)
+    if isinstance(arg, tuple):
+        return tuple(_type_key(a) for a in arg)
+    return type(arg)
+
+
 class KernelCall:
     """``kernel(*args)`` through the overload typed at the last call with other
     arguments.  The arguments of that call are kept alive, so that their ids cannot be
@@ -38,17 +51,21 @@ class KernelCall:
         self._key: Hashable = None
         self._entry: Callable | None = None
         self._kept: tuple = ()
+        self._entries: dict[Hashable, Callable] = {}    # by _type_key of the arguments
 
     def __call__(self, *args: Any) -> Any:
         return self.entry(*args)(*args)
 
     def entry(self, *args: Any) -> Callable:
         """The compiled overload for arguments of the types of ``args``: a loop that
-        passes the same arrays many times calls it directly (building the key above
+        passes the same arrays many times calls it directly (the key of their identity
         costs ~10 us for the 40 arrays of a split DEM step)."""
         key = _identity(args)
         if self._entry is None or key != self._key:
-            signature = tuple(typeof(a, Purpose.argument) for a in args)
-            self._entry = self.kernel.compile(signature)
+            types = _type_key(args)
+            if types not in self._entries:
+                signature = tuple(typeof(a, Purpose.argument) for a in args)
+                self._entries[types] = self.kernel.compile(signature)
+            self._entry = self._entries[types]
             self._key, self._kept = key, args
         return self._entry

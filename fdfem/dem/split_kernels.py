@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numba
 
-from fdfem.dem.kernels import contact_substep, next_substep
+from fdfem.dem.kernels import contact_substep, has_dashpot, next_substep
 from fdfem.dem.mpi_calls import alltoallv, wtime
 
 __all__ = ["pack_ghosts", "split_substep", "split_steps"]
@@ -37,11 +37,13 @@ def pack_ghosts(send, sent, sent_offset, flags, pos, vel, omega, moved):
 
 @numba.njit(cache=True)
 def split_substep(last, dt, dim, skin, sphere, others, bodies, loads, lists, walls, par, counts,
-                  idx, recv, flags_in, ghosts, ghost_offset, send, sent, sent_offset, flags):
+                  damped, idx, recv, flags_in, ghosts, ghost_offset, send, sent, sent_offset,
+                  flags):
     """One DEM step of the split sub-cycle on this rank, with the ghosts' states just
     received, unless a rank's rebuild flag in ``recv`` (at ``flags_in``) is set: then
     nothing is done and -1 returned.  Else the ghosts unpacked from ``recv``, the contacts of this rank's bodies
-    (:func:`contact_substep`, no rebuild: the caller does it between exchanges), the
+    (:func:`contact_substep`, no rebuild: the caller does it between exchanges; the
+    squeeze dashpot if ``damped``), the
     ghosts' load rows cleared (their owner has the full loads), the closing kick and,
     unless ``last``, the opening kick and drift of the next step (:func:`next_substep`
     on ``idx``), then the states the other ranks need next packed into ``send``
@@ -58,7 +60,7 @@ def split_substep(last, dt, dim, skin, sphere, others, bodies, loads, lists, wal
             pos[g, a] = recv[o + a]
             vel[g, a] = recv[o + 3 + a]
             omega[g, a] = recv[o + 6 + a]
-    contact_substep(False, dt, True, skin, bodies, loads, lists, walls, par, counts)
+    contact_substep(False, dt, True, skin, bodies, loads, lists, walls, par, counts, damped)
     for k in range(ghosts.shape[0]):
         g = ghosts[k]
         for a in range(3):
@@ -78,6 +80,7 @@ def split_steps(first, nsteps, dt, dim, skin, sphere, others, bodies, loads, lis
     the lists, packs, and calls again from it), or ``nsteps`` when done."""
     (send, send_counts, send_displs, recv, recv_counts, recv_displs, flags_in, ghosts,
      ghost_offset, sent, sent_offset, flags, mpi, seconds) = exchange
+    damped = has_dashpot(loads[5], lists[9])
     for s in range(first, nsteps):
         t0 = wtime()
         alltoallv(send.ctypes.data, send_counts.ctypes.data, send_displs.ctypes.data, mpi[0],
@@ -86,8 +89,8 @@ def split_steps(first, nsteps, dt, dim, skin, sphere, others, bodies, loads, lis
         t1 = wtime()
         seconds[0] += t1 - t0
         r = split_substep(s == nsteps - 1, dt, dim, skin, sphere, others, bodies, loads, lists,
-                         walls, par, counts, idx, recv, flags_in, ghosts, ghost_offset, send,
-                         sent, sent_offset, flags)
+                         walls, par, counts, damped, idx, recv, flags_in, ghosts, ghost_offset,
+                         send, sent, sent_offset, flags)
         seconds[1] += wtime() - t1
         if r < 0:
             return s
