@@ -68,8 +68,9 @@ def run_one(count: int, t_end: float, substeps: int) -> dict[str, Any] | None:
 
     comm = MPI.COMM_WORLD
     with tempfile.TemporaryDirectory() as tmp:
-        warm = load_scene(SCENE, ["bodies.count=8", "time.t_end=2e-4"])
-        run_scene(warm, Path(tmp) / "warm", overwrite=True, progress=False)  # numba load
+        # numba's kernels loaded (or compiled) before the timed run, the split ones too
+        warm = load_scene(SCENE, ["bodies.count=8", "time.t_end=2e-4", "dem.split_min_bodies=0"])
+        run_scene(warm, Path(tmp) / "warm", overwrite=True, progress=False)
         load0 = os.getloadavg()[0]
         ru0 = resource.getrusage(resource.RUSAGE_SELF)
         q = run_scene(load_scene(SCENE, scene_sets(count, t_end, substeps)), Path(tmp) / "run",
