@@ -107,8 +107,9 @@ def launch(cmd: Sequence[str], ranks: int, cwd: str | None = None) -> tuple[str,
 def run_fdfem(count: int, t_end: float, substeps: int, ranks: int) -> dict[str, Any]:
     text, usage, wall = launch([sys.executable, __file__, "--one", str(count), "--t-end",
                                 str(t_end), "--substeps", str(substeps)], ranks)
-    # the result line, after whatever terminal codes another rank's log left on it
-    rows = [ln[ln.index("{"):] for ln in text.splitlines() if "{" in ln and ln.rstrip().endswith("}")]
+    # the result line, without the terminal codes another rank's log may put around it
+    plain = re.sub(r"\x1b\[[0-9;]*m", "", text)
+    rows = [ln.strip() for ln in plain.splitlines() if ln.strip().startswith("{")]
     if not rows:     # exit 0 but no result (e.g. mpirun lost a rank)
         raise RuntimeError(f"fdfem N={count} on {ranks} rank(s) wrote no result:\n{text[-3000:]}")
     q = json.loads(rows[-1])

@@ -1,16 +1,17 @@
 """The DEM sub-cycle split across MPI ranks by body index ranges, with ghost bodies.
 
-Rank r owns the bodies lo_r..hi_r-1 (equal index ranges; a lattice population is
-numbered layer by layer, so a range is a slab of the box).  It computes the pairs with
-one of its bodies (a pair across two ranks on both, with the same numbers: the same
-history on both) and the wall contacts of its bodies (their histories stay with it)
-and integrates its own bodies only.  Per DEM step one small all-to-all exchange: the
-owners send the states (x, v, w) of the *ghosts* (the other ranks' bodies in a rank's
-pairs) with their rebuild flag.  When any rank's body has moved by half the skin,
-every rank gathers all positions and rebuilds its lists (then the ghost lists are
-exchanged anew).  At the end of a
-sub-cycle every rank gathers every body's state: between sub-cycles all ranks hold the
-same bodies, as the rest of fdfem expects.
+Rank r owns the bodies lo_r..hi_r-1 (a lattice population is numbered layer by layer,
+so a range is a slab of the box).  It computes the pairs with one of its bodies (a pair
+across two ranks on both, with the same numbers: the same history on both) and the
+wall contacts of its bodies (their histories stay with it) and integrates its own
+bodies only.  Per DEM step one small all-to-all exchange, inside the numba loop of
+:mod:`fdfem.dem.split_kernels`: the owners send the states (x, v, w) of the *ghosts*
+(the other ranks' bodies in a rank's pairs) with their rebuild flag.  When any rank's
+body has moved by half the skin, every rank gathers all positions and rebuilds its
+lists (then the ghost lists are exchanged anew).  At the end of a sub-cycle every rank
+gathers every body's state: between sub-cycles all ranks hold the same bodies, as the
+rest of fdfem expects; there the ranges are moved to equal work
+(:meth:`GhostExchange.balanced_bounds`) when the ranks' loads differ.
 
 Measured before this (DemSystem with every rank holding all bodies, the pairs split
 and the partial loads summed by one Allreduce per step): the Allreduce of N x 6
