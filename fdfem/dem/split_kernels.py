@@ -40,15 +40,14 @@ def split_substep(last, dt, dim, skin, sphere, others, bodies, loads, lists, wal
                   damped, idx, recv, flags_in, ghosts, ghost_offset, send, sent, sent_offset,
                   flags):
     """One DEM step of the split sub-cycle on this rank, with the ghosts' states just
-    received, unless a rank's rebuild flag in ``recv`` (at ``flags_in``) is set: then
-    nothing is done and -1 returned.  Else the ghosts unpacked from ``recv``, the contacts of this rank's bodies
-    (:func:`contact_substep`, no rebuild: the caller does it between exchanges; the
-    squeeze dashpot if ``damped``), the
-    ghosts' load rows cleared (their owner has the full loads), the closing kick and,
-    unless ``last``, the opening kick and drift of the next step (:func:`next_substep`
-    on ``idx``), then the states the other ranks need next packed into ``send``
-    (:func:`pack_ghosts`); returns 1 if one of this rank's bodies has moved by half the
-    skin, else 0.  One call a step: a Python call per part cost more than the exchange."""
+    received; -1 (nothing done) if a rank's rebuild flag in ``recv`` (at ``flags_in``) is
+    set.  Else: the ghosts unpacked from ``recv``; the contacts of this rank's bodies
+    (:func:`contact_substep`; no rebuild, the caller does it between exchanges; the
+    squeeze dashpot if ``damped``); the ghosts' load rows cleared (their owner has the
+    full loads); the closing kick and, unless ``last``, the opening kick and drift of the
+    next step (:func:`next_substep` on ``idx``); the states the other ranks need next
+    packed into ``send`` (:func:`pack_ghosts`).  Returns 1 if one of this rank's bodies
+    has moved by half the skin, else 0."""
     pos, vel, omega = bodies[0], bodies[1], bodies[4]
     cforce, ctorque = loads[0], loads[1]
     for k in range(flags_in.shape[0]):

@@ -157,7 +157,7 @@ class DemSystem:
         if self.split:      # imported here: it loads the MPI library into numba's linker
             from fdfem.dem.split_kernels import pack_ghosts, split_steps
             self._pack_ghosts, self._split_steps = pack_ghosts, KernelCall(split_steps)
-            self._balanced_at = 0.0     # this rank's x.seconds[1:] at the last _balance
+            self._balanced_at = 0.0     # this rank's step + rebuild seconds at the last _balance
         self.own = self.split.own if self.split else np.array([0, n], np.int64)
         self._shaped = np.flatnonzero(~b.round)
         self._shaped_pairs = np.zeros(0, np.int64)   # Verlet-list rows with a shaped body
@@ -449,7 +449,7 @@ class DemSystem:
         when a rank has 3 % more than the mean: as bodies settle the contacts gather in
         the lower slab.  A body's work is modelled (its pass, its pairs, its touching
         pairs) and scaled by the time its rank measured for its range since the last call
-        (steps and rebuilds, without the waits): the model alone left one rank 15 % over
+        (steps and rebuilds, without the waits): the model alone left one rank 10 % over
         the other.  Between sub-cycles every rank holds all bodies; the contact lists are
         gathered as for a checkpoint and each rank keeps those of its new range (the same
         pairs, order and histories: the run stays that of one rank)."""
