@@ -3,6 +3,7 @@ non-finite numbers as null, the versions of the stack, and the cost report.  No 
 no MPI: the sweep driver writes its files with these too."""
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import math
 import numbers
@@ -66,12 +67,11 @@ def versions() -> dict[str, str]:
     from fdfem import __version__
     out = {"fdfem": __version__, "python": platform.python_version(),
            "numpy": np.__version__, "machine": f"{platform.machine()} {os.cpu_count()} cores"}
-    try:
-        import dolfinx
-        import petsc4py
-        out.update(dolfinx=dolfinx.__version__, petsc4py=petsc4py.__version__)
-    except ImportError:
-        pass
+    for name, dist in (("dolfinx", "fenics-dolfinx"), ("petsc4py", "petsc4py")):
+        try:    # from the package metadata: a DEM-only run does not import them
+            out[name] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            pass
     return out
 
 

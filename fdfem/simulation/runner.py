@@ -21,7 +21,6 @@ from fdfem.io.tables import write_csv
 from fdfem.scene.config import ConfigError
 from fdfem.scene.schema import Scene
 from fdfem.simulation.dem_only import DemSimulation
-from fdfem.simulation.flow import Simulation
 from fdfem.simulation.stepping import RunDiverged
 
 __all__ = ["run_scene"]
@@ -43,7 +42,11 @@ def run_scene(scene: Scene, out: Path | str | None = None, *, overwrite: bool = 
     if folder is not None:
         _prepare(folder, comm)
     try:
-        sim = Simulation(scene, comm) if scene.has_fluid else DemSimulation(scene, comm)
+        if scene.has_fluid:
+            from fdfem.simulation.flow import Simulation     # dolfinx: only for a flow
+            sim = Simulation(scene, comm)
+        else:
+            sim = DemSimulation(scene, comm)
         if restart is not None:
             sim.restore(_checkpoint_folder(Path(restart)))
         try:
