@@ -137,3 +137,27 @@ def test_shape_frame_with_off_diagonal_inertia():
         b.step(1e-3, _no_force)
     w = b.omega[0] / np.linalg.norm(b.omega[0])
     assert abs(w @ rot[:, 0]) > 0.999
+
+
+def test_initial_velocities_of_a_mixed_set_follow_each_motion():
+    """The set-up gives all bodies their v, w at once (RigidBodies._set_velocities): a
+    free spinning top gets L = R I R^T w and keeps w, a pinned one w along its axis and
+    no v, a fixed one nothing; a velocity of 2 components is padded with z = 0."""
+    q = axis_angle_quat([1, -2, 0.5], 0.9)
+    inertia = np.diag([1.0, 2.0, 3.0])
+    w = np.array([0.3, -1.0, 2.0])
+    specs = [BodySpec("free", 1.0, inertia, (0, 0, 0), 0.1, orientation=q,
+                      velocity=(1.0, 2.0), angular_velocity=w),
+             BodySpec("pinned", 1.0, inertia, (1, 0, 0), 0.1, motion="axis", axis=(0, 0, 2),
+                      velocity=(5, 5, 5), angular_velocity=w),
+             BodySpec("fixed", 1.0, inertia, (2, 0, 0), 0.1, motion="fixed", velocity=(1, 1, 1),
+                      angular_velocity=w),
+             BodySpec("still", 1.0, inertia, (3, 0, 0), 0.1)]
+    b = RigidBodies(3, specs)
+    np.testing.assert_allclose(b.omega[0], w, rtol=1e-12)
+    np.testing.assert_array_equal(b.velocity[0], [1.0, 2.0, 0.0])
+    np.testing.assert_allclose(b.omega[1], [0, 0, w[2]], atol=1e-12)
+    np.testing.assert_array_equal(b.velocity[1], 0.0)
+    for k in (2, 3):
+        assert not b.velocity[k].any() and not b.omega[k].any() and not b.angmom[k].any()
+    np.testing.assert_array_equal(b.position[:, 0], [0, 1, 2, 3])

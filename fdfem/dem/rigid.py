@@ -72,6 +72,23 @@ def _vec3(v: Sequence[float], dim: int) -> np.ndarray:
     return out
 
 
+def _rows3(values: Sequence[Sequence[float]], dim: int) -> np.ndarray:
+    """(n, 3) rows of :func:`_vec3`, in one conversion when the rows have one length (a
+    population: the set-up of 64 000 spheres spent 0.3 s in _vec3 per body)."""
+    try:
+        a = np.array(values, float)
+    except ValueError:          # rows of different lengths
+        a = None
+    if a is None or a.ndim != 2:
+        return np.array([_vec3(v, dim) for v in values]).reshape(len(values), 3)
+    out = np.zeros((len(values), 3))
+    k = min(3, a.shape[1])
+    out[:, :k] = a[:, :k]
+    if dim == 2:
+        out[:, 2] = 0.0
+    return out
+
+
 class RigidBodies:
     """N rigid bodies in arrays (see the module docstring for the state and motions)."""
 
@@ -120,17 +137,17 @@ class RigidBodies:
         self.shapes = [s.shape for s in specs]
         self._prescribed: dict[int, tuple[Optional[VectorOfTime], Optional[VectorOfTime]]] = {}
         frames: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}   # a population: one tensor
+        self.position[:] = _rows3([s.position for s in specs], dim)
         for b, s in enumerate(specs):
-            self.position[b] = _vec3(s.position, dim)
             inertia = np.asarray(s.inertia, float)
             if dim == 3:
                 key = inertia.tobytes()
                 if key not in frames:
                     moments, axes = principal_axes(inertia)
+                    if np.any(moments <= 0):
+                        raise ValueError(f"body '{s.name}' has a non-positive principal moment")
                     frames[key] = (moments, matrix_to_quat(axes))
                 moments, self.frame[b] = frames[key]
-                if np.any(moments <= 0):
-                    raise ValueError(f"body '{s.name}' has a non-positive principal moment")
                 self.principal[b] = moments
                 if s.orientation is None or len(s.orientation) == 0:
                     self.quat[b] = self.frame[b]            # the identity times the frame
@@ -158,8 +175,8 @@ class RigidBodies:
         self.inv_mass = np.where(self.motion == FREE, 1.0 / np.where(self.mass > 0, self.mass, 1), 0.0)
         self.force = np.zeros((n, 3))
         self.torque = np.zeros((n, 3))
-        for b, s in enumerate(specs):
-            self._set_velocity(b, s.velocity, s.angular_velocity)
+        self._set_velocities(np.arange(n), _rows3([s.velocity for s in specs], dim),
+                             _rows3([s.angular_velocity for s in specs], 3))
         self.refresh_omega()            # once: per body it made the set-up O(N^2)
         self.apply_prescribed(0.0)
 
@@ -191,27 +208,36 @@ class RigidBodies:
 
     def _set_velocity(self, b: int, velocity: Sequence[float], angular_velocity: Sequence[float]) -> None:
         """:meth:`set_velocity` without the world angular velocities of all bodies."""
-        mo = self.motion[b]
-        if mo == FIXED:
-            self.velocity[b] = 0.0
-            self.angmom[b] = 0.0
-            self.omega[b] = 0.0
-            return
-        w = _vec3(angular_velocity, 3)
+        self._set_velocities(np.array([b]), _vec3(velocity, self.dim)[None],
+                             _vec3(angular_velocity, 3)[None])
+
+    def _set_velocities(self, idx: np.ndarray, v: np.ndarray, w: np.ndarray) -> None:
+        """v (k, 3) and w (k, 3) of the bodies ``idx``, projected on what each body's
+        motion allows: none if fixed, w along its axis if pinned (v = 0), L = R I R^T w
+        if free; a prescribed body keeps w as given."""
+        w = np.array(w, float)
         if self.dim == 2:
-            w[:2] = 0.0
-        if mo == AXIS:
+            w[:, :2] = 0.0
+        mo = self.motion[idx]
+        fixed, pinned = idx[mo == FIXED], mo == AXIS
+        moving = (mo != FIXED) & ~pinned
+        if pinned.any():
+            b, a = idx[pinned], self.axis[idx[pinned]]
             self.velocity[b] = 0.0
-            self.angmom[b] = self.axis_inertia[b] * (w @ self.axis[b]) * self.axis[b]
-        else:
-            self.velocity[b] = _vec3(velocity, self.dim)
-            if w.any():
-                r = quat_to_matrix(self.quat[b])
-                self.angmom[b] = r @ (self.principal[b] * (r.T @ w))
-            else:
-                self.angmom[b] = 0.0
-        if mo == PRESCRIBED:
-            self.omega[b] = w
+            self.angmom[b] = (self.axis_inertia[b] * np.einsum("bi,bi->b", w[pinned], a))[:, None] * a
+        b, wm = idx[moving], w[moving]
+        self.velocity[b] = v[moving]
+        spin = wm.any(axis=1)
+        self.angmom[b[~spin]] = 0.0
+        if spin.any():
+            r = quat_to_matrix(self.quat[b[spin]])
+            body = self.principal[b[spin]] * np.einsum("bji,bj->bi", r, wm[spin])
+            self.angmom[b[spin]] = np.einsum("bij,bj->bi", r, body)
+        self.velocity[fixed] = 0.0
+        self.angmom[fixed] = 0.0
+        self.omega[fixed] = 0.0
+        prescribed = mo == PRESCRIBED
+        self.omega[idx[prescribed]] = w[prescribed]
 
     def refresh_omega(self) -> None:
         """Recompute the world angular velocity from L and q."""
