@@ -17,7 +17,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 FULL = {
-    "dem": ["bench_dem.py"],
+    # one core and the split on two, side by side with LIGGGHTS (~4 min)
+    "dem": ["bench_dem.py", "--counts", "1000", "8000", "64000", "--ranks", "1", "2",
+            "--repeat", "2"],
     "colour": ["bench_colour.py"],
     "immersed": ["bench_immersed.py"],
     "coupled": ["bench_coupled.py"],
