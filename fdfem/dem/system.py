@@ -50,9 +50,10 @@ __all__ = ["DemSystem", "MAX_DEM_STEPS", "SKIN_FRACTION", "SPLIT_MIN_BODIES"]
 MAX_DEM_STEPS = 1e8  # more DEM sub-steps than this for a scene is a stiffness mistake
 SKIN_FRACTION = 0.2  # Verlet skin / smallest radius
 # the sub-cycle is split across ranks only with at least this many bodies per rank: it
-# syncs the ranks every DEM step, which costs more than it saves for fewer (measured:
-# 1000 spheres on 2 ranks of a loaded machine 22x slower than on one)
-SPLIT_MIN_BODIES = 2000
+# syncs the ranks every DEM step, which costs more than it saves for fewer (dem-box,
+# 0.05 s, split forced on 2 ranks against 1 rank: 500 spheres 0.60 / 0.32 s, 1000 0.72 /
+# 0.71, 2000 1.11 / 1.32, 4000 2.21 / 3.00)
+SPLIT_MIN_BODIES = 1000
 
 # the state of a DemSystem (checkpoint names, keep them stable): the contact arrays and
 # histories, the loads of the current step, the counters

@@ -259,7 +259,7 @@ class DemConfig:
     box: list[list[float]] = param([], "DEM-only: walls of the box [[x0,y0,z0],[x1,y1,z1]]")
     dt: Optional[float] = param(None, "DEM step; default from the contact duration", gt=0)
     split_min_bodies: int = param(
-        2000, "under mpirun, split the DEM sub-cycle across the ranks when each rank gets at "
+        1000, "under mpirun, split the DEM sub-cycle across the ranks when each rank gets at "
         "least this many bodies (spheres/disks, plane walls); below it every rank repeats the "
         "whole sub-cycle, which is cheaper than an exchange per DEM step for a small population "
         "(docs/method.md, 'Two ranks')", ge=0)
