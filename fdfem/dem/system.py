@@ -64,6 +64,17 @@ SHAPED_STATE_ARRAYS = ("_shaped_pairs",)   # only of systems with shaped bodies
 STATE_SCALARS = {"time": float, "steps_taken": int, "num_contacts": int, "rebuilds": int}
 
 
+def _split_kernels() -> Any:
+    """:mod:`fdfem.dem.split_kernels`, imported on first use (it loads the MPI library
+    into numba's linker), or None where no MPI library can be found in the process (then
+    the sub-cycle is not split: every rank runs it whole, and the drivers say so)."""
+    try:
+        from fdfem.dem import split_kernels
+    except (ImportError, OSError):      # pragma: no cover - mpi4py always links one
+        return None
+    return split_kernels
+
+
 class DemSystem:
     """Bodies, contact law, walls and gravity, advanced by sub-cycled DEM steps."""
 
@@ -152,12 +163,12 @@ class DemSystem:
         self._open_substep = KernelCall(open_substep)
         self.fast = bool(b.round.all() and not self.curved_walls and not b.has_prescribed)
         split = (comm is not None and comm.size > 1 and self.fast and self.search
-                 and n >= split_min_bodies * comm.size)
+                 and n >= split_min_bodies * comm.size and _split_kernels() is not None)
         self.comm = comm if split else None
         self.split = GhostExchange(self.comm, n) if self.comm else None
-        if self.split:      # imported here: it loads the MPI library into numba's linker
-            from fdfem.dem.split_kernels import pack_ghosts, split_steps
-            self._pack_ghosts, self._split_steps = pack_ghosts, KernelCall(split_steps)
+        if self.split:
+            self._pack_ghosts = _split_kernels().pack_ghosts
+            self._split_steps = KernelCall(_split_kernels().split_steps)
             self._balanced_at = 0.0     # this rank's step + rebuild seconds at the last _balance
         self.own = self.split.own if self.split else np.array([0, n], np.int64)
         self._shaped = np.flatnonzero(~b.round)

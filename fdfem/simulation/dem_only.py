@@ -81,8 +81,8 @@ class DemSimulation(SteppedRun):
         self.system = dem_system_of_scene(scene, comm)
         if comm.size > 1 and self.system.comm is None:
             log.warning("the DEM sub-cycle is not split across ranks (Python path of general "
-                        "shapes/walls, or fewer than SPLIT_MIN_BODIES bodies per rank): every "
-                        "rank repeats the whole computation")
+                        "shapes/walls, fewer than dem.split_min_bodies bodies per rank, or no "
+                        "MPI library for numba): every rank repeats the whole computation")
         self.bodies = self.system.bodies
         log.info(f"DEM: {self.bodies.n} bodies ({self.bodies.dim}D), "
                  f"t_c = {self.system.contact_duration:.4g} s, dt = {self.system.dt:.4g} s, "
