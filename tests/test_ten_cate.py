@@ -133,8 +133,12 @@ def test_coarse_sphere_settles_onto_the_floor(shared_tmp_path):
     assert q["rms_error_v"] == pytest.approx(3.35, rel=0.1 if ours else 0.2)
     # measured 1.570 s (experiment ~1.15); 1.479 s without the pressure-force change
     # (immersed.pressure_increment = false): the squeeze flow under the sphere is a stiff
-    # drag, which that change makes answer one step earlier, so the sphere slows sooner
-    assert (1.50 < q["t_floor"] < 1.65) if ours else (1.40 < q["t_floor"] < 1.70)
+    # drag, which that change makes answer one step earlier, so the sphere slows sooner.
+    # t_floor is the first time the gap is within 1 % of d, and the sphere hovers near that
+    # gap from 1.48 to 1.57 s: serially 1.5694, but identical 2-rank runs (which differ in
+    # the 5th digit of v_peak) gave 1.5694 or 1.4774 (stop of 2026-12-24), so the band
+    # takes both and the pressure-force change is not told apart by it on 2 ranks
+    assert (1.45 < q["t_floor"] < 1.65) if ours else (1.40 < q["t_floor"] < 1.70)
     assert q["min_wall_gap"] > -0.02 * 2 * R               # no tunnelling (measured +2e-5 m)
     rows = np.genfromtxt(out / "bodies.csv", delimiter=",", names=True)
     after = rows["t"] > q["t_floor"] + 0.02
