@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
 from fdfem.coupling.settling_quantities import (floor_settling_quantities, reference_series,
                                                 rms_error_v, t_floor, v_peak)
@@ -134,17 +135,21 @@ def test_coarse_sphere_settles_onto_the_floor(shared_tmp_path):
     # measured 1.570 s (experiment ~1.15); 1.479 s without the pressure-force change
     # (immersed.pressure_increment = false): the squeeze flow under the sphere is a stiff
     # drag, which that change makes answer one step earlier, so the sphere slows sooner.
-    # t_floor is the first time the gap is within 1 % of d, and the sphere hovers near that
-    # gap from 1.48 to 1.57 s: serially 1.5694, but identical 2-rank runs (which differ in
-    # the 5th digit of v_peak) gave 1.5694 or 1.4774 (stop of 2026-12-24), so the band
-    # takes both and the pressure-force change is not told apart by it on 2 ranks
-    assert (1.45 < q["t_floor"] < 1.65) if ours else (1.40 < q["t_floor"] < 1.70)
+    # The landing is at a bifurcation: a near-touch at 1.48 s and a rebound, or none.
+    # Serially the reference mesh gives none (t_floor 1.5694, 1.0 mm above the floor
+    # after it); on gmsh 4.13's mesh it lands at 1.478 and rebounds 1.5 mm; on 2 ranks the
+    # mesh partition differs from run to run (it is not deterministic: owned cells
+    # 3537/3594, 3565/3566, 3636/3495 in builds of this mesh), the runs differ in the 5th
+    # digit of v_peak, and some take the other branch (t_floor 1.4774, rebound 1.68 mm;
+    # stop of 2026-12-24). The tight bands hold serially on the reference mesh.
+    tight = ours and MPI.COMM_WORLD.size == 1
+    assert (1.50 < q["t_floor"] < 1.65) if tight else (1.40 < q["t_floor"] < 1.70)
     assert q["min_wall_gap"] > -0.02 * 2 * R               # no tunnelling (measured +2e-5 m)
     rows = np.genfromtxt(out / "bodies.csv", delimiter=",", names=True)
     after = rows["t"] > q["t_floor"] + 0.02
     assert after.sum() >= 5
-    # stays on the floor (1.0 mm; on gmsh 4.13's mesh it lands faster and rebounds 1.5 mm)
-    assert rows["gap_walls"][after].max() < (0.1 if ours else 0.2) * 2 * R
+    # stays on the floor (1.0 mm; the other branch rebounds 1.5-1.7 mm)
+    assert rows["gap_walls"][after].max() < (0.1 if tight else 0.2) * 2 * R
     assert q["body_z"] == pytest.approx(R, abs=0.001)
     assert abs(q["body_x"] - 0.05) < 0.003 and abs(q["body_y"] - 0.05) < 0.003
 
