@@ -294,8 +294,8 @@ def open_substep(dt, dim, skin, bodies, loads, lists, idx):
 @numba.njit(cache=True, inline="always")
 def contact_substep(moved, dt, search, skin, bodies, loads, lists, walls, par, counts, damped):
     """A step's contacts (of this rank's bodies, ``own``) into cforce/ctorque, after a
-    rebuild of the lists if ``moved``, and the squeeze dashpot if ``damped``.  False if the pair arrays must grow first
-    (counts[1] = -needed; nothing changed).  Inlined into :func:`substeps` (a call with
+    rebuild of the lists if ``moved``, and the squeeze dashpot if ``damped``.  False if
+    the pair arrays must grow first (counts[1] = -needed; nothing changed).  Inlined into :func:`substeps` (a call with
     tuples costs 12 % of a step of 8 spheres)."""
     (pos, vel, quat, angmom, omega, principal, motion, axis, axis_inertia, mass, inv_mass,
      radius, is_round, force, torque) = bodies

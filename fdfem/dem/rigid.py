@@ -81,9 +81,7 @@ def _rows3(values: Sequence[Sequence[float]], dim: int) -> np.ndarray:
         a = None
     if a is None or a.ndim != 2:
         return np.array([_vec3(v, dim) for v in values]).reshape(len(values), 3)
-    out = np.zeros((len(values), 3))
-    k = min(3, a.shape[1])
-    out[:, :k] = a[:, :k]
+    out = pad3(a[:, :3])
     if dim == 2:
         out[:, 2] = 0.0
     return out

@@ -114,17 +114,10 @@ class GhostExchange:
         self.recv = np.zeros(int(rc.sum()))
         send_spec = sc.astype(np.int32), (np.cumsum(sc) - sc).astype(np.int32)
         recv_spec = rc.astype(np.int32), (np.cumsum(rc) - rc).astype(np.int32)
-        self._send_spec = [self.send, send_spec, self.MPI.DOUBLE]
-        self._recv_spec = [self.recv, recv_spec, self.MPI.DOUBLE]
-        # what the kernels of fdfem.dem.split_kernels take (layout there)
+        # what the kernels of fdfem.dem.split_kernels take (layout there; they exchange)
         self.arrays = (self.send, *send_spec, self.recv, *recv_spec, self.flags_in, self.ghosts,
                        self.ghost_offset, self.sent, self.sent_offset, self.flags, self._mpi,
                        self.seconds)
-
-    def exchange(self) -> None:
-        """Send what :func:`fdfem.dem.kernels.pack_ghosts` put in ``send``, receive the
-        ghosts' states and every rank's rebuild flag (at ``flags_in``) into ``recv``."""
-        self.comm.Alltoallv(self._send_spec, self._recv_spec)
 
     def gather_positions(self, pos: np.ndarray) -> None:
         """Every body's position from its owner (before a rebuild)."""

@@ -7,8 +7,9 @@ ghosts, ghost_offset, sent, sent_offset, flags, mpi, seconds): the buffers and i
 the all-to-all (:class:`fdfem.dem.split.GhostExchange`), where each rank's rebuild flag
 sits in what is received, this rank's ghosts and where their states are received, its
 bodies the others hold as ghosts and where they are sent, where its own flag goes, and
-mpi = [MPI_DOUBLE, communicator] handles, and seconds = [in the exchange, in the steps],
-this rank's wall time (the time in the exchange is mostly the wait for a slower rank).
+mpi = [MPI_DOUBLE, communicator] handles, and seconds = [in the exchange, in the steps, in
+the rebuilds], this rank's wall time (the time in the exchange is mostly the wait for a
+slower rank; the kernels add the first two, the caller the third).
 """
 from __future__ import annotations
 

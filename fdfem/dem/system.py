@@ -163,12 +163,13 @@ class DemSystem:
         self._open_substep = KernelCall(open_substep)
         self.fast = bool(b.round.all() and not self.curved_walls and not b.has_prescribed)
         split = (comm is not None and comm.size > 1 and self.fast and self.search
-                 and n >= split_min_bodies * comm.size and _split_kernels() is not None)
-        self.comm = comm if split else None
+                 and n >= split_min_bodies * comm.size)
+        kernels = _split_kernels() if split else None
+        self.comm = comm if kernels is not None else None
         self.split = GhostExchange(self.comm, n) if self.comm else None
         if self.split:
-            self._pack_ghosts = _split_kernels().pack_ghosts
-            self._split_steps = KernelCall(_split_kernels().split_steps)
+            self._pack_ghosts = kernels.pack_ghosts
+            self._split_steps = KernelCall(kernels.split_steps)
             self._balanced_at = 0.0     # this rank's step + rebuild seconds at the last _balance
         self.own = self.split.own if self.split else np.array([0, n], np.int64)
         self._shaped = np.flatnonzero(~b.round)
